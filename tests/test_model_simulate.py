@@ -125,10 +125,55 @@ def test_power_balance_with_muscles_and_load(model, reference):
 
 def test_fast_path_agrees_with_radau(model, pattern, reference):
     ref = S.simulate(model, pattern, integrator="radau", rtol=1e-8, atol=1e-10)
-    assert ref.ok and reference.ok
+    etd = S.simulate(model, pattern, integrator="etdrk4", step_s=0.001)
+    assert ref.ok and reference.ok and etd.ok
     for key in S.TRACKED_KEYS:
         err = _rms_rel(reference.last_revolution[key], ref.last_revolution[key])
         assert err < 0.005, f"{key}: {100 * err:.3f} % of RMS"
+        err = _rms_rel(etd.last_revolution[key], ref.last_revolution[key])
+        assert err < 0.005, f"etdrk4 {key}: {100 * err:.3f} % of RMS"
+
+
+def test_rk4_converges_at_fourth_order(model):
+    """Halving the step cuts the error 16-fold for a smooth problem (> 3.5 is asked: the kinks of the tendon and
+    passive curves cost some order locally). The block excitations jump, and the hard
+    stop of the fibre length is a discontinuity of the right-hand side: handled wrongly (an edge evaluated on the
+    wrong side, a stop overshoot that persists), either leaves an O(h) error and a ratio near 2."""
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.model.model import DEFAULT_MODEL_FILE
+
+    pat = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml")
+    runs = {h: S.simulate(model, pat, integrator="rk4", step_s=h) for h in (0.001, 0.0005, 0.00025)}
+    assert all(r.ok for r in runs.values())
+    fine = runs[0.00025].last_revolution
+    for key in S.TRACKED_KEYS:
+        e1 = _rms_rel(runs[0.001].last_revolution[key], fine[key])
+        e2 = _rms_rel(runs[0.0005].last_revolution[key], fine[key])
+        assert e1 < 2e-4, f"{key}: {100 * e1:.4f} % at 1 ms"
+        assert e1 / e2 > 3.5, f"{key}: error ratio {e1 / e2:.1f} for halving the step"
+
+
+def test_etdrk4_is_rk4_for_the_mechanics(model):
+    """With the muscles off the diagonal linear part is zero for the mechanics, so ETDRK4 is classical RK4."""
+    cm = S.compile_model(model, muscles_on=False)
+    pat = ExcitationPattern.silent()
+    y0 = S.initial_state(model, pat, compiled=cm)
+    a = S.simulate(model, pat, integrator="rk4", compiled=cm, initial=y0, revolutions=1)
+    b = S.simulate(model, pat, integrator="etdrk4", compiled=cm, initial=y0, revolutions=1)
+    # the passive model falls over later (rounding differences then grow): compare the first 0.2 s
+    np.testing.assert_allclose(b.state[:200, :6], a.state[:200, :6], rtol=0, atol=1e-10)
+
+
+def test_phi_functions_match_their_closed_forms():
+    for z in (-700.0, -30.0, -2.0, -1.0000001, -0.9999999, -0.3, -1e-6, 0.0, 1e-6, 0.5, 0.9999999, 1.0000001, 3.0):
+        e, p1, p2, p3 = S._phi123(z)
+        assert e == pytest.approx(math.exp(z), rel=1e-14, abs=1e-300)
+        if abs(z) > 0.1:
+            assert p1 == pytest.approx(math.expm1(z) / z, rel=1e-13)
+            assert p2 == pytest.approx((math.expm1(z) - z) / z ** 2, rel=1e-12)
+            assert p3 == pytest.approx((math.expm1(z) - z - z * z / 2) / z ** 3, rel=1e-10)
+        else:  # series: phi_k(0) = 1/k!
+            assert (p1, p2, p3) == pytest.approx((1.0, 0.5, 1 / 6), rel=1e-6)
 
 
 def test_last_revolution_independent_of_initial_state(model, pattern, reference):

@@ -73,6 +73,7 @@ class Integrator(enum.Enum):
     """Time integrators of :func:`cyclecli.model.simulate.simulate`."""
 
     RK4 = "rk4"
+    ETDRK4 = "etdrk4"
     ROS2 = "ros2"
     RADAU = "radau"
 

@@ -55,11 +55,15 @@ from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_forc
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
 from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial_guess
 from cyclecli.model.muscle import (
+    _C_DAMPING,
+    _C_MIN_LEN,
+    MP_OPTIMAL_FIBER_LENGTH,
     HillCurves,
     equilibrium_fiber_lengths,
     pack_muscle_parameters,
     tendon_force_and_fiber_velocity_one,
     tendon_force_fiber_velocity_and_stiffness_one,
+    tendon_forces_and_fiber_velocities_simd,
 )
 from cyclecli.model.musclegeometry import (
     MUSCLE_NAMES,
@@ -231,7 +235,8 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
                        com_local=model.com_local, mass=model.mass_kg, inertia=model.inertia_kgm2, sc=sc,
                        exponents=np.ascontiguousarray(exponents),
                        coefficients=np.ascontiguousarray(coefficients),
-                       horner_codes=horner_codes(np.ascontiguousarray(exponents)), muscle_params=mp,
+                       horner_codes=horner_codes(np.ascontiguousarray(exponents)),
+                       muscle_params=np.asfortranarray(mp),  # columns contiguous: the muscle loop vectorises
                        curve_params=curves, group_index=muscle_group_index(groups), muscles=muscles,
                        model=model)
     if len(_COMPILED_CACHE) > 16:
@@ -306,17 +311,22 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
             for m in range(N_MUS_LEG):
                 mus[1, o + m] = -(ma[leg, m, 0] * zd[leg, 0] + ma[leg, m, 1] * zd[leg, 1]
                                   + ma[leg, m, 2] * zd[leg, 2])
-        for i in range(N_MUS):
-            if stiff:
+        if stiff:
+            for i in range(N_MUS):
                 f, v, dv_dl, dv_dlmt = tendon_force_fiber_velocity_and_stiffness_one(
                     mus[0, i], y[6 + i], y[6 + N_MUS + i], mp[i, 0], mp[i, 1], mp[i, 2], mp[i, 3], cp)
                 mus[5, i] = dv_dl
                 mus[6, i] = dv_dlmt
-            else:
+                mus[2, i] = f
+                mus[3, i] = v
+        elif cp[_C_DAMPING] > 0.0:
+            tendon_forces_and_fiber_velocities_simd(N_MUS, mus, 0, 0, y, 6, 6 + N_MUS, mp, cp, mus, 2, 3)
+        else:
+            for i in range(N_MUS):
                 f, v = tendon_force_and_fiber_velocity_one(mus[0, i], y[6 + i], y[6 + N_MUS + i], mp[i, 0],
                                                            mp[i, 1], mp[i, 2], mp[i, 3], cp)
-            mus[2, i] = f
-            mus[3, i] = v
+                mus[2, i] = f
+                mus[3, i] = v
         for leg in range(2):
             o = leg * N_MUS_LEG
             for m in range(N_MUS_LEG):
@@ -328,7 +338,12 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
         if fresh_u or clamp[0] <= -1e300 or sc[14] > 0.0:
             # the fixed-step integrators keep each step within one block (clamp finite): excitations are then
             # constant over the step and computed at its first (stiff) evaluation only
-            th_u = min(max(y[0], clamp[0]), clamp[1])
+            if clamp[0] > -1e300 and sc[14] <= 0.0:
+                # u is constant between two edges: evaluate it mid-block, never on an edge, where rounding of
+                # the angle (and of theta + pi for the left leg) could select the neighbouring block
+                th_u = 0.5 * (clamp[0] + clamp[1])
+            else:
+                th_u = y[0]
             excitations_at(th_u, exc[0], exc[1], exc[2], gidx, mus[4], sc[14])
         for i in range(N_MUS):
             dy[6 + N_MUS + i] = activation_rate_scalar(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])
@@ -435,16 +450,107 @@ def _integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from
     k4 = np.empty(n)
     ytmp = np.empty(n)
     w = np.ones(n)
+    etd = np.empty((8, n))
     clamp = np.empty(2)
-    return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
+    return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma,
+                            tau,
                             tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt,
                             tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx)
 
 
+_INV_FACT = tuple(1.0 / math.factorial(j) for j in range(20))
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus,
-                     mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass,
-                     inertia, sc, hcodes, coefs, mp, cp, gidx):
+def _phi123(z):
+    """``(exp(z), phi1(z), phi2(z), phi3(z))`` with ``phi_k(z) = sum_j z^j / (j + k)!`` (accurate for all z).
+
+    ``|z| < 1``: Horner series of phi3 to 17 terms (truncation < 1e-17 relative), then the recurrence
+    ``phi_{k-1} = z phi_k + 1/(k-1)!``; otherwise the closed forms ``phi1 = (e^z - 1)/z`` and so on, which lose at
+    most a few ulps for ``|z| >= 1``.
+    """
+    if abs(z) < 1.0:
+        p3 = _INV_FACT[19]
+        for j in range(18, 2, -1):
+            p3 = p3 * z + _INV_FACT[j]
+        p2 = z * p3 + 0.5
+        p1 = z * p2 + 1.0
+        return z * p1 + 1.0, p1, p2, p3
+    e = math.exp(z)
+    p1 = (e - 1.0) / z
+    p2 = (p1 - 1.0) / z
+    return e, p1, p2, (p2 - 0.5) / z
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc, hcodes,
+                 coefs, mp, cp, gidx, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec):
+    """One exponential time-differencing RK4 step (Cox & Matthews 2002) with a diagonal linear part.
+
+    ``y' = c * y + N(y)`` per state, with ``c`` frozen over the step: 0 for the six mechanical states (the step
+    is then exactly classical RK4 for them), ``dv_M/dl_M`` of each fibre from the stiff kernel evaluated in
+    ``f0`` (``mus[5]``), and ``-1/tau`` for each activation (``tau`` = activation or deactivation time constant
+    as ``u > a`` at the step start; exact, since u is constant within a step and a does not cross u). The
+    stiff fibre and activation decays are integrated by their exponentials, so the step is not limited by the
+    fastest fibre (RK4 needs ``|h c| < 2.78``). ``f0`` holds ``f(y)`` on entry; ``yb``, ``k3``, ``k4``, ``yc``
+    and ``f1`` are work arrays; ``etd`` rows: c, e^(hc), e^(hc/2), Q, F1, F2, F3, y_a.
+
+    References
+    ----------
+    Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
+    Kassam A-K, Trefethen LN (2005) Fourth-order time-stepping for stiff PDEs. SIAM J Sci Comput 26:1214-1233.
+    """
+    n = y.shape[0]
+    h6 = hs / 6.0
+    for i in range(n):
+        if i < 6:
+            c = 0.0
+            etd[1, i] = 1.0
+            etd[2, i] = 1.0
+            etd[3, i] = 0.5 * hs
+            etd[4, i] = h6
+            etd[5, i] = h6
+            etd[6, i] = h6
+        else:
+            if i < 6 + N_MUS:
+                c = mus[5, i - 6]
+            else:
+                m = i - 6 - N_MUS
+                c = -1.0 / (sc[10] if mus[4, m] > y[i] else sc[11])
+            zz = c * hs
+            e, p1, p2, p3 = _phi123(zz)
+            e2, q1, _, _ = _phi123(0.5 * zz)
+            etd[1, i] = e
+            etd[2, i] = e2
+            etd[3, i] = 0.5 * hs * q1
+            etd[4, i] = hs * (p1 - 3.0 * p2 + 4.0 * p3)
+            etd[5, i] = hs * (p2 - 2.0 * p3)
+            etd[6, i] = hs * (4.0 * p3 - p2)
+        etd[0, i] = c
+        f0[i] -= c * y[i]  # N(y_n)
+        etd[7, i] = etd[2, i] * y[i] + etd[3, i] * f0[i]  # y_a
+    _rhs(etd[7], f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
+    for i in range(n):
+        f1[i] -= etd[0, i] * etd[7, i]  # N(y_a)
+        yb[i] = etd[2, i] * y[i] + etd[3, i] * f1[i]
+    _rhs(yb, k3, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
+    for i in range(n):
+        k3[i] -= etd[0, i] * yb[i]  # N(y_b)
+        yc[i] = etd[2, i] * etd[7, i] + etd[3, i] * (2.0 * k3[i] - f0[i])
+    _rhs(yc, k4, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
+    for i in range(n):
+        k4[i] -= etd[0, i] * yc[i]  # N(y_c)
+        y[i] = (etd[1, i] * y[i] + etd[4, i] * f0[i] + 2.0 * etd[5, i] * (f1[i] + k3[i])
+                + etd[6, i] * k4[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
+                     tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt,
+                     com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx):
     """The step loop of :func:`_integrate` on preallocated state, stage and work arrays (updated in place).
 
     Compiled without numba's reference-counting runtime: nothing here allocates, so the array views and the
@@ -473,7 +579,7 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, clamp, z, zd, zdd_c, jz, po
             e_prev = edges[j - 1] if j > 0 else edges[n_edges - 1] - two_pi
             clamp[0] = base + e_prev
             clamp[1] = base + e_next
-        res = _rhs(y, f0, method == 0, True, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp,
+        res = _rhs(y, f0, method != 1, True, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp,
                    gidx,
                    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
         if not res < 1e-9 or not math.isfinite(vec[1, 0] + vec[1, 1] + vec[1, 2]):
@@ -523,6 +629,10 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, clamp, z, zd, zdd_c, jz, po
             for i in range(n):
                 k2 = w[i] * (f1[i] - 2.0 * k1[i])
                 y[i] += hs * (1.5 * k1[i] + 0.5 * k2)
+        elif method == 2:
+            _etdrk4_step(y, f0, f1, k1, k3, k4, ytmp, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc,
+                         hcodes, coefs, mp, cp, gidx, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm,
+                         vec)
         else:
             for i in range(n):
                 ytmp[i] = y[i] + 0.5 * hs * f0[i]
@@ -538,6 +648,13 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, clamp, z, zd, zdd_c, jz, po
                  z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
             for i in range(n):
                 y[i] += hs / 6.0 * (f0[i] + 2.0 * f1[i] + 2.0 * k3[i] + k4[i])
+        # the fibre-length hard stop is an invariant of the model (l_M >= l_min): a step that crossed it is
+        # projected back onto it, so the overshoot of one step does not persist as an O(h) error
+        lmin = cp[_C_MIN_LEN]
+        for i in range(N_MUS):
+            lm_min = lmin * mp[i, MP_OPTIMAL_FIBER_LENGTH]
+            if y[6 + i] < lm_min:
+                y[6 + i] = lm_min
         t += hs
     return row, status
 
@@ -709,14 +826,14 @@ class BatchResult:
 # entry points
 # ----------------------------------------------------------------------------------------------------------
 
-_METHOD_CODES = {"ros2": 0, "rk4": 1}
+_METHOD_CODES = {"ros2": 0, "rk4": 1, "etdrk4": 2}
 
 
 def _method_name(model, integrator):
     name = model.tables.integrator.method.value if integrator is None else str(getattr(integrator, "value",
                                                                                        integrator))
-    if name not in ("ros2", "rk4", "radau"):
-        raise ValueError(f"unknown integrator {name!r}; expected ros2, rk4 or radau")
+    if name not in ("ros2", "rk4", "etdrk4", "radau"):
+        raise ValueError(f"unknown integrator {name!r}; expected etdrk4, rk4, ros2 or radau")
     return name
 
 
