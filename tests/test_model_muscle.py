@@ -540,3 +540,36 @@ def test_equilibria_over_the_delp_grid_with_delp_parameters(reference_dir):
         if a == 1.0:
             bound = (M.active_force_length(ln, curves=CURVES) + M.passive_force_length(ln, curves=CURVES)) * rows[:, 0]
             assert np.all(out["tendon_force_N"] <= bound * (1 + 1e-9))
+
+
+# --- the vectorised hot-path kernel ---------------------------------------------------------------------------
+
+def test_exp_poly_matches_exp():
+    for x in np.concatenate([np.linspace(-32.0, 32.0, 2001), [-1e-300, 0.0, 1e-12]]):
+        assert M._exp_poly(x) == pytest.approx(math.exp(x), rel=1.5e-13)
+    assert M._exp_poly(-100.0) == pytest.approx(math.exp(-M.EXP_POLY_RANGE), rel=1.5e-13)
+
+
+def test_vectorised_kernel_equals_the_scalar_kernel_on_every_branch():
+    """Slack and stretched tendons (toe and linear region), fibres shorter and longer than optimal, the
+    damping-only, concentric and eccentric branches of the force-velocity inversion and the hard stop."""
+    rng = np.random.default_rng(11)
+    n = 4000
+    mp = _params(n, rng)
+    lo, lts = mp[:, M.MP_OPTIMAL_FIBER_LENGTH], mp[:, M.MP_TENDON_SLACK_LENGTH]
+    lm = lo * rng.uniform(0.3, 1.8, n)
+    lmt = lm + lts * rng.uniform(0.97, 1.06, n)
+    act = rng.uniform(0.0, 1.0, n)
+    act[::7] = 0.0
+    f_ref, v_ref = _run_kernel(lmt, lm, act, mp)
+    y = np.concatenate([lm, act])
+    out = np.zeros((2, n))
+    M.tendon_forces_and_fiber_velocities_simd(n, lmt[None, :], 0, 0, y, 0, n, np.asfortranarray(mp), P, out, 0, 1)
+    np.testing.assert_allclose(out[0], f_ref, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(out[1], v_ref, rtol=1e-10, atol=1e-12 * np.max(np.abs(v_ref)))
+    strain = (lmt - np.sqrt(np.maximum(lm, mp[:, M.MP_THICKNESS]) ** 2 - mp[:, M.MP_THICKNESS] ** 2) - lts) / lts
+    vn = v_ref / (P[M._C_VMAX] * lo)
+    # every branch was visited
+    assert (strain <= 0).any() and ((strain > 0) & (strain <= CURVES.tendon_toe_strain)).any()
+    assert (strain > CURVES.tendon_toe_strain).any()
+    assert (vn < -1).any() and ((vn > -1) & (vn < 0)).any() and (vn > 0).any() and (v_ref == 0).any()

@@ -78,6 +78,7 @@ __all__ = [
     "MP_THICKNESS",
     "N_MUSCLE_PARAMS",
     "pack_muscle_parameters",
+    "tendon_forces_and_fiber_velocities_simd",
     "muscle_table_from_set",
     "active_force_length",
     "passive_force_length",
@@ -625,6 +626,119 @@ def tendon_force_fiber_velocity_and_stiffness_one(lmt_m, lm_m, activation, peak_
     """Scalar form of :func:`tendon_force_fiber_velocity_and_stiffness`: ``(F_T, dl_M/dt, d/dl_M, d/dl_MT)``."""
     return _mt_kernel_with_slopes(lmt_m, lm_m, activation, peak_force_N, optimal_fiber_length_m,
                                   tendon_slack_length_m, thickness_m, curve_params)
+
+
+_INV_FACTORIAL = tuple(1.0 / math.factorial(j) for j in range(14))
+EXP_POLY_RANGE = 32.0
+"""Arguments of :func:`_exp_poly` are clamped to +-32 (e^-32 = 1.3e-14; e^32 is a passive force at 4.9 l_o)."""
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH, inline="always")
+def _exp_poly(x):
+    """``exp(x)`` as straight-line arithmetic, so that loops calling it vectorise (no libm call).
+
+    ``exp(x) = (exp(x / 64))^64``: Taylor polynomial of degree 13 on ``|x / 64| <= 0.5`` (truncation 7e-16
+    relative), then six squarings (the rounding grows to at most 8e-14 relative, 1.3e-14 for ``|x| < 10``;
+    tested against ``math.exp``). The argument is clamped to ``[-EXP_POLY_RANGE, EXP_POLY_RANGE]``, far outside
+    the range any curve of the model reaches in a simulation (|x| < 10).
+    """
+    x = min(max(x, -EXP_POLY_RANGE), EXP_POLY_RANGE) * (1.0 / 64.0)
+    p = _INV_FACTORIAL[13]
+    p = p * x + _INV_FACTORIAL[12]
+    p = p * x + _INV_FACTORIAL[11]
+    p = p * x + _INV_FACTORIAL[10]
+    p = p * x + _INV_FACTORIAL[9]
+    p = p * x + _INV_FACTORIAL[8]
+    p = p * x + _INV_FACTORIAL[7]
+    p = p * x + _INV_FACTORIAL[6]
+    p = p * x + _INV_FACTORIAL[5]
+    p = p * x + _INV_FACTORIAL[4]
+    p = p * x + _INV_FACTORIAL[3]
+    p = p * x + 0.5
+    p = p * x + 1.0
+    p = p * x + 1.0
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p * p
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH, _nrt=False)
+def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm_offset, a_offset, muscle_params,
+                                             curve_params, out, force_row, velocity_row):
+    """Tendon force (N) and fibre velocity (m/s) of ``n`` muscles in one loop that LLVM vectorises.
+
+    The same equations as :func:`_mt_kernel` (NH98 eq. 1 with the Schutte damping), written without branches
+    (every branch is computed and the valid one selected) and with :func:`_exp_poly`, so that the loop runs
+    four muscles per AVX2 instruction. Agrees with the scalar kernel to about 1e-14 relative (tested).
+
+    Parameters
+    ----------
+    n : int
+        Number of muscles.
+    lmt_m : ndarray, 2-D
+        Musculotendon lengths at ``lmt_m[lmt_row, lmt_offset + i]``.
+    y : ndarray
+        State vector: fibre length of muscle i at ``y[lm_offset + i]``, activation at ``y[a_offset + i]``.
+    muscle_params : ndarray, shape (n, 4)
+        :func:`pack_muscle_parameters` table, best in Fortran order (each column contiguous).
+    curve_params : ndarray
+        :meth:`HillCurves.as_array`; damping must be > 0 (checked by the caller).
+    out : ndarray, 2-D
+        ``out[force_row, i]`` = tendon force, ``out[velocity_row, i]`` = fibre velocity.
+    """
+    p = curve_params
+    beta = p[_C_DAMPING]
+    A = p[_C_FV_A]
+    d = p[_C_FV_ECC_D]
+    fe = p[_C_FV_ECC_MAX]
+    et = p[_C_T_EPS_TOE]
+    k_toe_et = p[_C_T_K_TOE] / et
+    f_toe = p[_C_T_F_TOE]
+    k_lin = p[_C_T_K_LIN]
+    toe_den = p[_C_T_TOE_DENOM_INV]
+    inv_w = p[_C_FL_INV_WIDTH]
+    pe_rate = p[_C_PE_RATE]
+    pe_den = p[_C_PE_INV_DENOM]
+    inv_sin = p[_C_INV_SIN_MAX]
+    min_len = p[_C_MIN_LEN]
+    vmax = p[_C_VMAX]
+    half_inv_beta = 0.5 / beta
+    for i in range(n):
+        f0 = muscle_params[i, MP_PEAK_FORCE]
+        lo = muscle_params[i, MP_OPTIMAL_FIBER_LENGTH]
+        lts = muscle_params[i, MP_TENDON_SLACK_LENGTH]
+        h = muscle_params[i, MP_THICKNESS]
+        lm = y[lm_offset + i]
+        act = y[a_offset + i]
+        # fibre projected on the tendon (constant thickness, pennation capped)
+        lm_eff = max(lm, max(h * inv_sin, 1e-9))
+        x = math.sqrt(lm_eff * lm_eff - h * h)
+        cosa = x / lm_eff
+        strain = (lmt_m[lmt_row, lmt_offset + i] - x - lts) / lts
+        toe = f_toe * (_exp_poly(k_toe_et * min(max(strain, 0.0), et)) - 1.0) * toe_den
+        lin = f_toe + k_lin * (strain - et)
+        ft = 0.0 if strain <= 0.0 else (toe if strain <= et else lin)
+        ln = lm / lo
+        xx = ln - 1.0
+        c = act * _exp_poly(-xx * xx * inv_w)  # a f_L
+        g = ft / cosa - (_exp_poly(pe_rate * (max(ln, 1.0) - 1.0)) - 1.0) * pe_den  # F_T / cos(alpha) - f_PE
+        # the three branches of _invert_force_velocity, cancellation-free roots
+        pc = A * (c + beta) + g
+        qc = A * (g - c)
+        sq = math.sqrt(max(pc * pc - 4.0 * beta * qc, 0.0))
+        v_con = 2.0 * qc / (pc + sq) if pc > 0.0 else (pc - sq) * half_inv_beta
+        pe = c * fe + beta * d - g
+        qe = d * (g - c)
+        sq = math.sqrt(max(pe * pe + 4.0 * beta * qe, 0.0))
+        v_ecc = 2.0 * qe / (pe + sq) if pe > 0.0 else (sq - pe) * half_inv_beta
+        v = 2.0 * g * half_inv_beta if g <= -beta else (v_con if g <= c else v_ecc)
+        if v < 0.0 and lm <= min_len * lo:  # hard stop
+            v = 0.0
+        out[force_row, i] = ft * f0
+        out[velocity_row, i] = v * vmax * lo
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
