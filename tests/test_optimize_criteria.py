@@ -136,13 +136,13 @@ def test_penalties_failed_stalled_and_cadence_band():
     j = 7 * N_GRID
     assert f[0] == pytest.approx(j) and f[1] == pytest.approx(j)  # inside the band (edge included)
     n = prob.n_points
-    assert f[2] == pytest.approx(j + settings.cadence_penalty_weight * n * (1 / 2) ** 2)
+    assert f[2] == pytest.approx(j + settings.cadence_penalty_weight * n * (1 / 2 + (1 / 2) ** 2))
     assert f[3] == settings.failure_penalty  # non-finite output
     assert f[4] == settings.failure_penalty  # stalled
     assert f[5] == settings.failure_penalty  # failed
     assert prob.n_failed == 3 and prob.n_out_of_band == 1
     # Continuity at the band edge
-    f_edge = prob.penalised(X[:2], _fake_result(tracked[:2], [92.0, 92.0 + 1e-9], [True, True]))
+    f_edge = prob.penalised(X[:2], _fake_result(tracked[:2], [92.0, 92.0 + 1e-11], [True, True]))
     assert f_edge[1] - f_edge[0] < 1e-6
 
 

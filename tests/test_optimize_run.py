@@ -127,6 +127,25 @@ def test_resume_refuses_another_problem(tmp_path):
     with pytest.raises(CheckpointMismatch) as exc:
         optimize(t, NAMED_CRITERIA["J7"], seed=3, resume=True, **kw)
     assert exc.value.key == "criterion"
+    with pytest.raises(CheckpointMismatch) as exc:
+        optimize(t, NAMED_CRITERIA["J6"], seed=3, resume=True, model_sha256="0" * 64, **kw)
+    assert exc.value.key == "model_sha256"
+
+
+def test_model_digest_follows_the_model_and_muscle_files(tmp_path):
+    from cyclecli.io.optimize_results import model_digest
+    from cyclecli.model.model import DEFAULT_MODEL_FILE
+
+    shipped = model_digest(None)
+    assert shipped == model_digest(DEFAULT_MODEL_FILE)
+    text = DEFAULT_MODEL_FILE.read_text()
+    muscles = DEFAULT_MODEL_FILE.parent / "muscles_neptune_hull_1998.json"
+    assert "muscles_neptune_hull_1998.json" in text
+    (tmp_path / "muscles_neptune_hull_1998.json").write_bytes(muscles.read_bytes())
+    (tmp_path / "model.toml").write_text(text)
+    assert model_digest(tmp_path / "model.toml") == shipped
+    (tmp_path / "muscles_neptune_hull_1998.json").write_bytes(muscles.read_bytes() + b"\n")
+    assert model_digest(tmp_path / "model.toml") != shipped
 
 
 def test_two_workers_give_the_same_result_as_one():

@@ -385,7 +385,8 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     try:
         result = optimize(targets, crit, simulate_batch=evaluator if simulator is None else simulator, x0=x0,
                           anneal_settings=anneal_settings, problem_settings=config.problem, seed=seed,
-                          batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress)
+                          batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
+                          model_sha256=model_digest(model_path) if simulator is None else None)
     except CheckpointMismatch as exc:
         raise UserInputError(str(exc), path=ck, key=exc.key) from None
     except ValueError as exc:
@@ -408,6 +409,25 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     paths = write_optimize_results(out, result=result, criterion=crit, targets=targets, tracked=result.tracked,
                                    simulation=simulation, configuration=configuration, provenance=provenance)
     return result, [*paths, ck]
+
+
+def model_digest(model_path=None, /) -> str:
+    """SHA-256 over the bytes of the model file (None: the shipped one) and of the muscle file it names.
+
+    A missing or unreadable file gives the digest of what could be read; loading the model reports the error.
+    """
+    import hashlib
+
+    from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
+
+    path = Path(DEFAULT_MODEL_FILE if model_path is None else model_path)
+    h = hashlib.sha256()
+    for p in (path, Path(load_model(path).muscle_file)):
+        try:
+            h.update(p.read_bytes())
+        except OSError:
+            h.update(str(p).encode())
+    return h.hexdigest()
 
 
 def _model_simulation_table(batch_simulator, /, *, revolutions: int, n_grid: int):

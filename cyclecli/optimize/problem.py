@@ -11,11 +11,15 @@ Penalties (documented choice; NH98 only says the final-time constraint was enfor
 * Cadence: the mean cadence c of the last revolution must lie within ``target_cadence_rpm +- cadence_band_rpm``
   (NH98: 90 +- 2 rpm). Outside, with d = |c - target| - band > 0,
 
-  .. math:: J_{pen} = J + w_c\, n\, (d / band)^2
+  .. math:: J_{pen} = J + w_c\, n\, (d / band + (d / band)^2)
 
   where n is the number of tracking points of the criterion and :math:`w_c` =
-  ``cadence_penalty_weight``: a candidate one band-width outside the band pays as much as being one SD off at
-  every tracking point (times w_c). The penalty is continuous at the band edge, so annealing is steered back.
+  ``cadence_penalty_weight``: a candidate one band-width outside the band pays twice as much as being one SD
+  off at every tracking point (times w_c). The penalty is continuous at the band edge, so annealing is steered
+  back, and its linear term makes it exact (Fletcher 1987, ch. 12): with a purely quadratic penalty the
+  optimum settles just outside the band whenever the tracking pulls the cadence away from the target (seen on
+  the sample data: 87.98 rpm), while the linear term's slope at the edge, ``w_c n / band`` per rpm, is far
+  above what tracking gains per rpm, so the optimum lies on or inside the band edge.
 * A failed or stalled simulation (``ok`` false, non-finite output, or a cadence below ``stall_cadence_rpm``) gets
   the constant ``failure_penalty`` (default 1e12, far above any tracking error), never an exception. Equal
   penalties of failed neighbours make the annealer walk freely until it finds a working point.
@@ -192,7 +196,8 @@ class ExcitationProblem:
         excess = np.maximum(np.abs(cadence - s.target_cadence_rpm) - s.cadence_band_rpm, 0.0)
         excess = np.where(failed, 0.0, excess)
         f = np.where(failed, s.failure_penalty,
-                     j + s.cadence_penalty_weight * self.n_points * (excess / s.cadence_band_rpm) ** 2)
+                     j + s.cadence_penalty_weight * self.n_points * (excess / s.cadence_band_rpm
+                                                                      + (excess / s.cadence_band_rpm) ** 2))
         self.n_failed += int(failed.sum())
         self.n_out_of_band += int(np.count_nonzero(excess > 0))
         self.last_info = EvaluationInfo(j=j, cadence_rpm=cadence, failed=failed, out_of_band=excess > 0)

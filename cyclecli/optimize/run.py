@@ -138,11 +138,16 @@ class OptimizationInterrupted(Exception):
 
 
 def fingerprint(criterion: Criterion, targets: TrackingTargets, x0, /, *, anneal_settings: AnnealSettings,
-                problem_settings: ProblemSettings, free, seed: int) -> dict:
-    """What a checkpoint must match to be resumed (everything but the evaluation budget and the worker count)."""
+                problem_settings: ProblemSettings, free, seed: int, model_sha256: str | None = None) -> dict:
+    """What a checkpoint must match to be resumed (everything but the evaluation budget and the worker count).
+
+    ``model_sha256`` (:func:`cyclecli.io.optimize_results.model_digest`: the model and muscle files) makes a
+    resume with an edited model file fail with a clear message instead of silently mixing two models.
+    """
     a = dataclasses.asdict(anneal_settings)
     a.pop("maxevl")
     return {"criterion": criterion.to_dict(), "anneal": a, "problem": dataclasses.asdict(problem_settings),
+            "model_sha256": model_sha256,
             "free": [bool(v) for v in np.asarray(free)], "x0": [float(v) for v in np.asarray(x0)],
             "seed": int(seed),
             "targets_sha256": array_digest(targets.crank_angle_deg, targets.mean, targets.sd, targets.emg_onset_deg,
@@ -159,7 +164,8 @@ def step0_vector(settings: AnnealSettings, /) -> np.ndarray:
 def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batch, x0,
              anneal_settings: AnnealSettings | None = None, problem_settings: ProblemSettings | None = None,
              seed: int = 0, free=None, batch_size: int = 1, checkpoint_path=None, resume: bool = False,
-             progress=None, stop_after_temperatures: int | None = None) -> OptimizationResult:
+             progress=None, stop_after_temperatures: int | None = None,
+             model_sha256: str | None = None) -> OptimizationResult:
     """Find the excitation parameters that minimise ``criterion`` against ``targets``.
 
     Parameters
@@ -191,6 +197,8 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
         ``progress(AnnealProgress)`` after every sweep.
     stop_after_temperatures : int, optional
         Stop (status ``stopped``, resumable) once this many temperatures are complete.
+    model_sha256 : str, optional
+        Digest of the model behind ``simulate_batch``; part of the checkpoint fingerprint.
 
     Returns
     -------
@@ -215,7 +223,7 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                if f and not a <= v <= b]
         raise ValueError(f"starting point outside the bounds at {', '.join(bad)}")
     fp = fingerprint(criterion, targets, x0, anneal_settings=anneal_settings, problem_settings=problem_settings,
-                     free=problem.free, seed=seed)
+                     free=problem.free, seed=seed, model_sha256=model_sha256)
     state = None
     wall_before = 0.0
     if resume:
