@@ -12,7 +12,7 @@ import click
               help="Model TOML file (default: the shipped Neptune & Hull 1998 model).")
 @click.option("--revolutions", default=4, show_default=True, type=click.IntRange(1, 100),
               help="Crank revolutions to simulate; the last one is reported on the crank-angle grid.")
-@click.option("--integrator", default=None, type=click.Choice(["rk4", "ros2", "radau"]),
+@click.option("--integrator", default=None, type=click.Choice(["rk4", "etdrk4", "ros2", "radau"]),
               help="Integrator (default: the model file's).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=str),
               help="Output folder.")

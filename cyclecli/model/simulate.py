@@ -18,21 +18,28 @@ crank load (:mod:`~cyclecli.model.crankload`).
 Integrators (:class:`cyclecli.model.model.Integrator`):
 
 * ``rk4`` (default): classical fixed-step Runge-Kutta at 1 ms. Each step is shortened to end on the next
-  excitation edge, and all its stages see the block it started in, so the jumps of the block excitations cost
-  no accuracy (measured: 0.08 % of each tracked quantity's RMS against Radau at 1 ms, 1.4 % at 2 ms; at 3 ms
-  the stiff fibre states make it inaccurate). A few runs that ``ros2`` completes end ``failed`` with RK4 (1 of
-  32 random candidates around the example excitations).
+  excitation edge, all its stages see the block it started in (u evaluated mid-block, never on an edge), and a
+  fibre that crossed its hard stop is projected back onto it, so the jumps of the block excitations cost no
+  accuracy. Measured (``bench/integrator_accuracy.py``) against Radau (rtol 1e-8): 0.01 % of each tracked
+  quantity's RMS at 1 ms on the test and example patterns, at most 0.44 % over 17 random patterns around the
+  example; the error falls 4.6-16 fold per halving of the step. The fibres are stiff (``d l_M'/d l_M`` down to
+  -2200 1/s), which caps RK4 at about 1.25 ms (stability) and makes 1.5 ms inaccurate (up to 4.8 %).
+* ``etdrk4``: exponential time differencing RK4 (Cox & Matthews 2002) with the diagonal fibre stiffness and
+  activation rates as the linear part (exactly RK4 for the mechanics): same accuracy as RK4 at 1 ms, stable at
+  larger steps, but less accurate than needed there (median 0.29 %, up to 7.9 % at 2 ms). An option, not the
+  default.
 * ``ros2``: the two-stage linearly implicit Rosenbrock W-method ROS2 (Verwer et al. 1999; order 2
   for any Jacobian approximation, L-stable for the exact one) with a fixed step and the Jacobian approximated by
   its diagonal for the fibre lengths and activations (``d l_M'/d l_M`` from the muscle kernel, ``-1/tau`` for
   activation) and zero for the mechanical states. The mechanics are then integrated by the explicit trapezoidal
   (Heun) rule while the stiff fibre states (eigenvalues down to about -1e4 1/s at low activation with a taut
-  tendon) are integrated stably. Stable at large steps but only second order: 5 % error at 1 ms.
+  tendon) are integrated stably. Stable at large steps but inaccurate: 5 % error at 1 ms, 2 % at 0.5 ms.
 * ``radau``: scipy ``solve_ivp(method="Radau")`` at tight tolerance on the same compiled right-hand side: the
   reference integrator.
 
 References
 ----------
+Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
 Verwer JG, Spee EJ, Blom JG, Hundsdorfer W (1999) A second-order Rosenbrock method applied to photochemical
 dispersion problems. SIAM J Sci Comput 20:1456-1480.
 Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341.
