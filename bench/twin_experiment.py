@@ -6,6 +6,7 @@ truth: onsets and offsets within 5 deg, magnitudes within 0.05 (issue 6). The cr
 timing), so the timing is recovered from the mechanics alone, not copied from EMG targets equal to the truth.
 
     python3 bench/twin_experiment.py --out /tmp/twin [--maxevl 40000] [--workers 2] [--free all|timing|magnitude]
+                                     [--rt 0.85 --nt 5] [--resume]
 
 Writes ``twin.json`` (truth, start, result, errors, pass/fail) and the usual optimize output into --out.
 """
@@ -66,6 +67,8 @@ def main(argv=None):
     ap.add_argument("--t0", type=float, default=AnnealSettings().t0)
     ap.add_argument("--rt", type=float, default=AnnealSettings().rt)
     ap.add_argument("--nt", type=int, default=AnnealSettings().nt)
+    ap.add_argument("--resume", action="store_true", help="continue the run whose checkpoint is in --out "
+                    "(same settings; a larger --maxevl extends it)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -100,7 +103,7 @@ def main(argv=None):
     with ParallelBatchEvaluator(sim, workers=args.workers) as ev:
         res = optimize(targets, NAMED_CRITERIA[args.criterion], simulate_batch=ev, x0=x0, anneal_settings=settings,
                        problem_settings=problem, seed=args.seed, free=free, batch_size=args.workers,
-                       checkpoint_path=args.out / "checkpoint.json", progress=progress)
+                       checkpoint_path=args.out / "checkpoint.json", progress=progress, resume=args.resume)
     wall = time.perf_counter() - t
     d_on = circular_difference_deg(res.x[:9], x_true[:9])
     d_off = circular_difference_deg(res.x[9:18], x_true[9:18])
