@@ -5,8 +5,11 @@ fraction of each curve's range (floored). The optimisation starts from a perturb
 truth: onsets and offsets within 5 deg, magnitudes within 0.05 (issue 6). The criterion defaults to J6 (no EMG
 timing), so the timing is recovered from the mechanics alone, not copied from EMG targets equal to the truth.
 
-    python3 bench/twin_experiment.py --out /tmp/twin [--maxevl 40000] [--workers 2] [--free all|timing|magnitude]
-                                     [--rt 0.85 --nt 5] [--resume]
+    python3 bench/twin_experiment.py --out /tmp/twin [--maxevl 200000] [--workers 2] [--free all|timing|magnitude]
+                                     [--rt 0.85] [--nt 5] [--resume]
+
+The default schedule here is slower than `cyclecli optimize`'s (RT 0.85 and NT 5 against 0.75 and 2; Corana and
+Goffe recommend 0.85): with the optimiser's default the twin ends in a local minimum.
 
 Writes ``twin.json`` (truth, start, result, errors, pass/fail) and the usual optimize output into --out.
 """
@@ -57,7 +60,7 @@ def twin_targets(sim, x_true, *, sd_fraction=0.05):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--maxevl", type=int, default=40_000)
+    ap.add_argument("--maxevl", type=int, default=200_000)
     ap.add_argument("--workers", type=int, default=default_workers())
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--criterion", default="J6", choices=sorted(NAMED_CRITERIA))
@@ -65,8 +68,9 @@ def main(argv=None):
     ap.add_argument("--perturb-deg", type=float, default=25.0)
     ap.add_argument("--perturb-magnitude", type=float, default=0.1)
     ap.add_argument("--t0", type=float, default=AnnealSettings().t0)
-    ap.add_argument("--rt", type=float, default=AnnealSettings().rt)
-    ap.add_argument("--nt", type=int, default=AnnealSettings().nt)
+    # slower than the optimize default (RT 0.75, NT 2), with which the twin ends in a local minimum (J 80)
+    ap.add_argument("--rt", type=float, default=0.85)
+    ap.add_argument("--nt", type=int, default=5)
     ap.add_argument("--resume", action="store_true", help="continue the run whose checkpoint is in --out "
                     "(same settings; a larger --maxevl extends it)")
     args = ap.parse_args(argv)
