@@ -13,7 +13,8 @@ import click
 @click.option("--revolutions", default=4, show_default=True, type=click.IntRange(1, 100),
               help="Crank revolutions to simulate; the last one is reported on the crank-angle grid.")
 @click.option("--integrator", default=None, type=click.Choice(["rk4", "etdrk4", "ros2", "radau"]),
-              help="Integrator (default: the model file's).")
+              help="Integrator (default: the model file's, rk4 at 1 ms). radau: stiff reference, ~200x slower; "
+                   "etdrk4, ros2: experimental, less accurate (docs/model.md).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=str),
               help="Output folder.")
 def command(excitations_path, model_path, revolutions, integrator, out_dir):

@@ -24,10 +24,10 @@ Integrators (:class:`cyclecli.model.model.Integrator`):
   quantity's RMS at 1 ms on the test and example patterns, at most 0.44 % over 17 random patterns around the
   example; the error falls 4.6-16 fold per halving of the step. The fibres are stiff (``d l_M'/d l_M`` down to
   -2200 1/s), which caps RK4 at about 1.25 ms (stability) and makes 1.5 ms inaccurate (up to 4.8 %).
-* ``etdrk4``: exponential time differencing RK4 (Cox & Matthews 2002) with the diagonal fibre stiffness and
-  activation rates as the linear part (exactly RK4 for the mechanics): same accuracy as RK4 at 1 ms, stable at
-  larger steps, but less accurate than needed there (median 0.29 %, up to 7.9 % at 2 ms). An option, not the
-  default.
+* ``etdrk4`` (experimental): exponential time differencing RK4 (Cox & Matthews 2002) with the diagonal fibre
+  stiffness and activation rates as the linear part (exactly RK4 for the mechanics). Measured no better than
+  RK4: at 1 ms the same on the test and example patterns but up to 1.25 % on the random ones, and at 2 ms median
+  0.29 %, up to 7.9 %. Not the default.
 * ``ros2``: the two-stage linearly implicit Rosenbrock W-method ROS2 (Verwer et al. 1999; order 2
   for any Jacobian approximation, L-stable for the exact one) with a fixed step and the Jacobian approximated by
   its diagonal for the fibre lengths and activations (``d l_M'/d l_M`` from the muscle kernel, ``-1/tau`` for
