@@ -134,6 +134,21 @@ def test_fast_path_agrees_with_radau(model, pattern, reference):
         assert err < 0.005, f"etdrk4 {key}: {100 * err:.3f} % of RMS"
 
 
+def test_fast_path_agrees_with_radau_on_the_shipped_example(model):
+    """The example excitations have more, and closer, block edges than the test pattern (it was 0.8 % off before
+    the excitations were evaluated mid-block)."""
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.model.model import DEFAULT_MODEL_FILE
+
+    pat = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml")
+    ref = S.simulate(model, pat, integrator="radau", rtol=1e-8, atol=1e-10)
+    fast = S.simulate(model, pat)
+    assert ref.ok and fast.ok
+    for key in S.TRACKED_KEYS:
+        err = _rms_rel(fast.last_revolution[key], ref.last_revolution[key])
+        assert err < 0.005, f"{key}: {100 * err:.3f} % of RMS"
+
+
 def test_rk4_converges_at_fourth_order(model):
     """Halving the step cuts the error 16-fold for a smooth problem (> 3.5 is asked: the kinks of the tendon and
     passive curves cost some order locally). The block excitations jump, and the hard
