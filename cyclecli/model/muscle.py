@@ -79,6 +79,8 @@ __all__ = [
     "N_MUSCLE_PARAMS",
     "pack_muscle_parameters",
     "tendon_forces_and_fiber_velocities_simd",
+    "tendon_forces_and_fiber_velocities_into",
+    "project_onto_hard_stop",
     "muscle_table_from_set",
     "active_force_length",
     "passive_force_length",
@@ -628,7 +630,8 @@ def tendon_force_fiber_velocity_and_stiffness_one(lmt_m, lm_m, activation, peak_
                                   tendon_slack_length_m, thickness_m, curve_params)
 
 
-_INV_FACTORIAL = tuple(1.0 / math.factorial(j) for j in range(14))
+_INV_FACTORIAL = tuple(1.0 / math.factorial(j) for j in range(20))
+"""1/j! for j < 20 (polynomial exp here, phi functions of the ETDRK4 integrator)."""
 EXP_POLY_RANGE = 32.0
 """Arguments of :func:`_exp_poly` are clamped to +-32 (e^-32 = 1.3e-14; e^32 is a passive force at 4.9 l_o)."""
 
@@ -739,6 +742,40 @@ def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm
             v = 0.0
         out[force_row, i] = ft * f0
         out[velocity_row, i] = v * vmax * lo
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH, _nrt=False)
+def tendon_forces_and_fiber_velocities_into(n, lmt_m, lmt_row, lmt_offset, y, lm_offset, a_offset, muscle_params,
+                                            curve_params, out, force_row, velocity_row):
+    """Tendon force (N) and fibre velocity (m/s) of ``n`` muscles, arguments as
+    :func:`tendon_forces_and_fiber_velocities_simd`: the vectorised loop when the damping is positive, otherwise
+    the scalar kernel (whose force-velocity inversion handles the undamped limits).
+    """
+    if curve_params[_C_DAMPING] > 0.0:
+        tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm_offset, a_offset, muscle_params,
+                                                curve_params, out, force_row, velocity_row)
+        return
+    for i in range(n):
+        f, v = tendon_force_and_fiber_velocity_one(lmt_m[lmt_row, lmt_offset + i], y[lm_offset + i],
+                                                   y[a_offset + i], muscle_params[i, 0], muscle_params[i, 1],
+                                                   muscle_params[i, 2], muscle_params[i, 3], curve_params)
+        out[force_row, i] = f
+        out[velocity_row, i] = v
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def project_onto_hard_stop(n, y, lm_offset, muscle_params, curve_params):
+    """Raise every fibre length ``y[lm_offset + i]`` (m) below ``min_fiber_length_norm * l_o`` to that length.
+
+    ``l_M >= l_min`` is an invariant of the model (the hard stop freezes a fibre that reaches it): a fixed-step
+    integrator whose step crossed it projects back onto it, so that the overshoot of one step does not persist
+    as an O(h) error.
+    """
+    lmin = curve_params[_C_MIN_LEN]
+    for i in range(n):
+        lm_min = lmin * muscle_params[i, MP_OPTIMAL_FIBER_LENGTH]
+        if y[lm_offset + i] < lm_min:
+            y[lm_offset + i] = lm_min
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)

@@ -62,15 +62,13 @@ from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_forc
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
 from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial_guess
 from cyclecli.model.muscle import (
-    _C_DAMPING,
-    _C_MIN_LEN,
-    MP_OPTIMAL_FIBER_LENGTH,
+    _INV_FACTORIAL,
     HillCurves,
     equilibrium_fiber_lengths,
     pack_muscle_parameters,
-    tendon_force_and_fiber_velocity_one,
+    project_onto_hard_stop,
     tendon_force_fiber_velocity_and_stiffness_one,
-    tendon_forces_and_fiber_velocities_simd,
+    tendon_forces_and_fiber_velocities_into,
 )
 from cyclecli.model.musclegeometry import (
     MUSCLE_NAMES,
@@ -326,14 +324,8 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
                 mus[6, i] = dv_dlmt
                 mus[2, i] = f
                 mus[3, i] = v
-        elif cp[_C_DAMPING] > 0.0:
-            tendon_forces_and_fiber_velocities_simd(N_MUS, mus, 0, 0, y, 6, 6 + N_MUS, mp, cp, mus, 2, 3)
         else:
-            for i in range(N_MUS):
-                f, v = tendon_force_and_fiber_velocity_one(mus[0, i], y[6 + i], y[6 + N_MUS + i], mp[i, 0],
-                                                           mp[i, 1], mp[i, 2], mp[i, 3], cp)
-                mus[2, i] = f
-                mus[3, i] = v
+            tendon_forces_and_fiber_velocities_into(N_MUS, mus, 0, 0, y, 6, 6 + N_MUS, mp, cp, mus, 2, 3)
         for leg in range(2):
             o = leg * N_MUS_LEG
             for m in range(N_MUS_LEG):
@@ -342,15 +334,12 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
                     tau_mus[leg, j] += ma[leg, m, j] * f
             for j in range(3):
                 tau[leg, j] += tau_mus[leg, j]
-        if fresh_u or clamp[0] <= -1e300 or sc[14] > 0.0:
-            # the fixed-step integrators keep each step within one block (clamp finite): excitations are then
-            # constant over the step and computed at its first (stiff) evaluation only
-            if clamp[0] > -1e300 and sc[14] <= 0.0:
-                # u is constant between two edges: evaluate it mid-block, never on an edge, where rounding of
-                # the angle (and of theta + pi for the left leg) could select the neighbouring block
-                th_u = 0.5 * (clamp[0] + clamp[1])
-            else:
-                th_u = y[0]
+        # the fixed-step integrators keep each step within one block (clamp finite, sharp blocks): u is then
+        # constant over the step and computed at its first evaluation only, mid-block, never on an edge, where
+        # rounding of the angle (and of theta + pi for the left leg) could select the neighbouring block
+        in_block = clamp[0] > -1e300 and sc[14] <= 0.0
+        if fresh_u or not in_block:
+            th_u = 0.5 * (clamp[0] + clamp[1]) if in_block else y[0]
             excitations_at(th_u, exc[0], exc[1], exc[2], gidx, mus[4], sc[14])
         for i in range(N_MUS):
             dy[6 + N_MUS + i] = activation_rate_scalar(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])
@@ -460,12 +449,8 @@ def _integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from
     etd = np.empty((8, n))
     clamp = np.empty(2)
     return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma,
-                            tau,
-                            tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt,
-                            tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx)
-
-
-_INV_FACT = tuple(1.0 / math.factorial(j) for j in range(20))
+                            tau, tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
+                            geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -477,9 +462,9 @@ def _phi123(z):
     most a few ulps for ``|z| >= 1``.
     """
     if abs(z) < 1.0:
-        p3 = _INV_FACT[19]
+        p3 = _INV_FACTORIAL[19]
         for j in range(18, 2, -1):
-            p3 = p3 * z + _INV_FACT[j]
+            p3 = p3 * z + _INV_FACTORIAL[j]
         p2 = z * p3 + 0.5
         p1 = z * p2 + 1.0
         return z * p1 + 1.0, p1, p2, p3
@@ -655,13 +640,7 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, j
                  z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
             for i in range(n):
                 y[i] += hs / 6.0 * (f0[i] + 2.0 * f1[i] + 2.0 * k3[i] + k4[i])
-        # the fibre-length hard stop is an invariant of the model (l_M >= l_min): a step that crossed it is
-        # projected back onto it, so the overshoot of one step does not persist as an O(h) error
-        lmin = cp[_C_MIN_LEN]
-        for i in range(N_MUS):
-            lm_min = lmin * mp[i, MP_OPTIMAL_FIBER_LENGTH]
-            if y[6 + i] < lm_min:
-                y[6 + i] = lm_min
+        project_onto_hard_stop(N_MUS, y, 6, mp, cp)
         t += hs
     return row, status
 
