@@ -34,7 +34,7 @@ def test_simulate_writes_history_and_last_revolution(tmp_path):
 
 def test_bad_excitation_file_is_a_one_line_error(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text(EXAMPLE.read_text().replace("magnitude = 0.44", "magnitude = 1.44"))
+    bad.write_text(EXAMPLE.read_text().replace("magnitude = 0.46", "magnitude = 1.46"))
     out = tmp_path / "sim"
     res = CliRunner().invoke(cli, ["simulate", "--excitations", str(bad), "--out", str(out)])
     assert res.exit_code == 2

@@ -348,8 +348,8 @@ DOCUMENTED_PARAMETERS = {
 }
 
 
-def test_neptune_hull_1998_parameters_are_the_documented_numbers():
-    ms = MuscleSet.neptune_hull_1998()
+def test_delp1990_parameters_are_the_documented_numbers():
+    ms = MuscleSet.delp1990()
     assert ms.names == MUSCLE_NAMES and ms.groups == MUSCLE_GROUPS
     for i, name in enumerate(MUSCLE_NAMES):
         f0, lopt, lts, penn = DOCUMENTED_PARAMETERS[name]
@@ -359,7 +359,7 @@ def test_neptune_hull_1998_parameters_are_the_documented_numbers():
         assert np.rad2deg(ms.pennation_at_optimal_rad[i]) == pytest.approx(penn, abs=5e-5), name
     assert ms.max_contraction_velocity_Lopt_per_s == 10.0 and ms.tendon_strain_at_peak_force == 0.033
     s = 1.79 / 1.80
-    scaled = MuscleSet.neptune_hull_1998(geometry_scale=s)
+    scaled = MuscleSet.delp1990(geometry_scale=s)
     np.testing.assert_allclose(scaled.optimal_fiber_length_m, s * ms.optimal_fiber_length_m, rtol=1e-15)
     np.testing.assert_allclose(scaled.tendon_slack_length_m, s * ms.tendon_slack_length_m, rtol=1e-15)
     np.testing.assert_array_equal(scaled.peak_isometric_force_N, ms.peak_isometric_force_N)
@@ -371,7 +371,7 @@ def test_lumped_parameters_are_sums_and_force_weighted_means_of_the_delp_compone
     ref = json.loads((reference_dir / "geometry" / "delp_sagittal_right_leg.json").read_text())
     rows = {r["muscle"]: r for r in ref["supplementary_not_verified"]["simm_leg_model_muscles"]
             ["parameter_comparison"]}
-    ms = MuscleSet.neptune_hull_1998()
+    ms = MuscleSet.delp1990()
     for i, comps in enumerate(ms.components):
         f = np.array([rows[c]["Fmax_simm_leg"] for c in comps])
         assert ms.peak_isometric_force_N[i] == pytest.approx(f.sum())

@@ -10,7 +10,7 @@ import pytest
 
 from cyclecli.model import muscle as M
 
-CURVES = M.HillCurves.neptune_hull_1998()
+CURVES = M.HillCurves.thelen2003()  # the closed forms tested here; SIMM curves: test_model_muscle_curves.py
 P = CURVES.as_array()
 
 

@@ -4,6 +4,10 @@ Run once, offline (the package never reads the reference folder at run time)::
 
     python3 -m cyclecli.model.build_muscle_data ../shared/reference/geometry/delp_sagittal_right_leg.json
 
+or, to refresh only the parameter tables and curves of the shipped file (no refit of the paths)::
+
+    python3 -m cyclecli.model.build_muscle_data --update-tables cyclecli/model/data/muscles_neptune_hull_1998.json
+
 What it writes
 --------------
 * ``attribution``: gait2392 / Delp et al. (1990), opensim-models (Apache-2.0), and the SIMM leg-model file the
@@ -14,6 +18,9 @@ What it writes
 * ``actuators``: the 15 actuators in the model team's order with group, components, force weights and lumped
   parameters: Delp (1990) SIMM leg-model values (semimembranosus Lopt/Lts un-swapped as in gait2392), peak forces
   summed, optimal fibre length, tendon slack length and pennation force-weighted.
+* ``parameter_sets``: ``neptune_hull_1998`` = NH98 Table 1 (:data:`NH98_TABLE1`, the default) and
+  ``delp1990`` = the lumped Delp values above, both per actuator (pennation in degrees).
+* ``curves``: common constants, the SIMM (Schutte 1993) splines and the Thelen (2003) constants.
 * ``polynomials``: per actuator, exponents and coefficients of the hot-path polynomial ``L(q)`` in the joint
   coordinates it crosses, with the fit range and the achieved maximum errors.
 
@@ -101,6 +108,86 @@ ACTUATORS = (
     ("rectus_femoris", "RF", ("rect_fem_r",)),
     ("tibialis_anterior", "TA", ("tib_ant_r",)),
 )
+
+
+NH98_TABLE1 = {
+    # actuator: (Table 1 row, peak isometric force N, optimal fibre length m, tendon slack length m, pennation deg)
+    "biceps_femoris_short": ("BF-short", 502.0, 0.173, 0.100, 23.0),
+    "gastrocnemius": ("GAS", 2225.0, 0.045, 0.408, 17.0),
+    "adductor_magnus": ("Adductor Magnus", 1250.0, 0.131, 0.260, 5.0),
+    "gluteus_maximus": ("Gluteus Maximus", 1250.0, 0.144, 0.145, 5.0),
+    "medial_hamstrings": ("Medial Hamstrings", 1698.0, 0.080, 0.359, 15.0),
+    "biceps_femoris_long": ("Biceps Femoris Long", 896.0, 0.109, 0.341, 0.0),
+    "iliacus": ("Iliacus", 788.0, 0.100, 0.090, 7.0),
+    "psoas": ("Psoas", 625.0, 0.104, 0.130, 8.0),
+    "rectus_femoris": ("RF", 974.0, 0.084, 0.346, 5.0),
+    "soleus": ("Soleus", 3549.0, 0.030, 0.268, 25.0),
+    "other_plantarflexors": ("Other Plantarflexors", 3250.0, 0.031, 0.310, 12.0),
+    "tibialis_anterior": ("TA", 1375.0, 0.098, 0.223, 5.0),
+    # VAS-1/2/3: NH98 give no order. Mapped by the order of the Delp (1990) tendon slack lengths (VM 0.126 <
+    # VI 0.136 < VL 0.157 m), which minimises the squared slack-length change; the alternative that keeps VL's
+    # exact 0.157 m (VAS-2 -> VL, VAS-1 -> VI, VAS-3 -> VM) is discussed in docs/muscle-model.md.
+    "vastus_lateralis": ("VAS-1", 2125.0, 0.087, 0.221, 3.0),
+    "vastus_intermedius": ("VAS-2", 2125.0, 0.087, 0.157, 3.0),
+    "vastus_medialis": ("VAS-3", 2125.0, 0.087, 0.081, 3.0),
+}
+"""Neptune & Hull (1998) Table 1 ("Musculotendon actuator parameters per leg"), typed from the paper, mapped to
+our actuators (the paper's row name first)."""
+
+
+def parameter_sets_record(actuators: list, /) -> dict:
+    """The two parameter tables of the data file: NH98 Table 1 (default) and the lumped Delp (1990) values."""
+    nh = {}
+    for name in MUSCLE_NAMES:
+        row, f0, lo, lts, pen = NH98_TABLE1[name]
+        nh[name] = {"table1_row": row, "peak_isometric_force_N": f0, "optimal_fiber_length_m": lo,
+                    "tendon_slack_length_m": lts, "pennation_at_optimal_deg": pen}
+    delp = {a["name"]: {"peak_isometric_force_N": a["peak_isometric_force_N"],
+                        "optimal_fiber_length_m": a["optimal_fiber_length_m"],
+                        "tendon_slack_length_m": a["tendon_slack_length_m"],
+                        "pennation_at_optimal_deg": float(np.degrees(a["pennation_at_optimal_rad"]))}
+            for a in actuators}
+    return {
+        "default": "neptune_hull_1998",
+        "neptune_hull_1998": {
+            "source": "Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341, Table 1 (per leg), typed from the "
+                      "paper; VAS-1/2/3 -> vastus lateralis/intermedius/medialis by the order of the Delp (1990) "
+                      "tendon slack lengths (the paper gives no order).",
+            "muscles": nh},
+        "delp1990": {
+            "source": "Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767 (SIMM leg_r.msl values, "
+                      "semimembranosus Lopt/Lts as gait2392), lumped into the 15 NH98 actuators: forces summed, "
+                      "lengths and pennation force-weighted.",
+            "muscles": delp},
+    }
+
+
+def curves_record() -> dict:
+    """The normalised curves and common constants of the data file (read by ``HillCurves.from_record``)."""
+    from cyclecli.model.muscle import SIMM_ACTIVE_FL_KNOTS, SIMM_PASSIVE_FL_KNOTS, SIMM_TENDON_KNOTS
+
+    return {
+        "default": "simm_schutte1993",
+        "common": {
+            "source": "Zajac (1989) v_max = 10 l_o/s; Schutte et al. (1993) force-velocity (kv 0.15, slope_k 0.13, "
+                      "fmax 1.4) and damping 0.1, as coded in OpenSim Schutte1993Muscle_Deprecated::"
+                      "calcFiberVelocity.",
+            "max_contraction_velocity_lopt_s": 10.0, "fv_curvature": 0.15, "fv_eccentric_max": 1.4,
+            "fv_eccentric_slope_k": 0.13, "damping_norm": 0.1},
+        "simm_schutte1993": {
+            "source": "SIMM curves: default properties of OpenSim 4.6 Schutte1993Muscle_Deprecated "
+                      "(constructProperties; read with bench/opensim_schutte1993_reference.py). Passive force "
+                      "exp(8 (l - 1)) / e^4 (calcNonzeroPassiveForce, used while the passive spline is default).",
+            "active_fl_knots": {"x": list(SIMM_ACTIVE_FL_KNOTS[0]), "y": list(SIMM_ACTIVE_FL_KNOTS[1])},
+            "tendon_knots": {"x": list(SIMM_TENDON_KNOTS[0]), "y": list(SIMM_TENDON_KNOTS[1])},
+            "passive_fl_exp_rate": 8.0, "passive_fl_exp_offset": 4.0,
+            "passive_fl_knots_unused": {"x": list(SIMM_PASSIVE_FL_KNOTS[0]), "y": list(SIMM_PASSIVE_FL_KNOTS[1])}},
+        "thelen2003": {
+            "source": "Thelen DG (2003) J Biomech Eng 125:70-77 (gamma 0.45, passive strain 0.6, k_PE 4, toe 0.33, "
+                      "k_toe 3); tendon strain at F0 0.033 (Zajac 1989).",
+            "active_fl_shape_factor": 0.45, "passive_fl_strain_at_f0": 0.6, "passive_fl_shape_factor": 4.0,
+            "tendon_strain_at_f0": 0.033, "tendon_toe_force_norm": 0.33, "tendon_toe_shape_factor": 3.0},
+    }
 
 
 def skeleton_record(reference: dict, /) -> dict:
@@ -386,8 +473,9 @@ def build(reference_path, /) -> dict:
             "parameters": "Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, as in the SIMM leg model file "
                           "leg_r.msl (chrisdembia/opensim-pythonwrap @ 9275b4f7, OpenSim/Utilities/simmToOpenSim/"
                           "test); semimembranosus Lopt/Lts swap corrected as in gait2392.",
-            "substitution": "Table 1 of Neptune & Hull (1998) was not available; NH98 built their model on Delp "
-                            "et al. (1990), whose values are lumped here into the 15 NH98 actuators.",
+            "table1": "parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull (1998); the "
+                      "Delp (1990) values lumped into the 15 actuators (the actuators table) are kept as "
+                      "parameter_sets.delp1990. Paths, and the force weights of lumped paths, are Delp's for both.",
         },
         "generated_by": "python3 -m cyclecli.model.build_muscle_data",
         "source_sha256": hashlib.sha256(raw).hexdigest(),
@@ -399,8 +487,27 @@ def build(reference_path, /) -> dict:
         "paths": paths,
         "component_parameters": params,
         "actuators": actuators,
+        "parameter_sets": parameter_sets_record(actuators),
+        "curves": curves_record(),
         "polynomials": polys,
     }
+
+
+def update_tables(record: dict, /) -> dict:
+    """Refresh the parameter sets, curves and attribution of an existing record without refitting the paths."""
+    out = dict(record)
+    out["attribution"] = dict(record["attribution"])
+    out["attribution"].pop("substitution", None)
+    out["attribution"]["table1"] = ("parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull "
+                                    "(1998); the Delp (1990) values lumped into the 15 actuators (the actuators "
+                                    "table) are kept as parameter_sets.delp1990. Paths, and the force weights of "
+                                    "lumped paths, are Delp's for both.")
+    keys = list(record)
+    tail = {k: out.pop(k) for k in keys[keys.index("actuators") + 1:] if k not in ("parameter_sets", "curves")}
+    out["parameter_sets"] = parameter_sets_record(record["actuators"])
+    out["curves"] = curves_record()
+    out.update(tail)
+    return out
 
 
 def main(argv=None) -> int:
@@ -410,9 +517,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reference", type=Path, help="delp_sagittal_right_leg.json of the shared reference data")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUTPUT)
+    parser.add_argument("--update-tables", action="store_true",
+                        help="treat REFERENCE as an existing package JSON and refresh only its parameter sets, "
+                             "curves and attribution (no refit)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    record = build(args.reference)
+    if args.update_tables:
+        record = update_tables(json.loads(Path(args.reference).read_text(encoding="utf-8")))
+    else:
+        record = build(args.reference)
     write_text_atomic(args.out, json.dumps(record, indent=1) + "\n")
     logger.info("wrote %s", args.out)
     return 0

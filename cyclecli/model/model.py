@@ -43,6 +43,8 @@ from cyclecli.errors import UserInputError
 from cyclecli.inverse.anthropometry import LegSegments, dempster_leg
 from cyclecli.model.kinematics import N_GEO
 from cyclecli.model.knee import KneeKinematics, tibia_origin_in_femur
+from cyclecli.model.muscle import CurveSet
+from cyclecli.model.musclegeometry import ParameterSet
 
 DEFAULT_MODEL_FILE = Path(__file__).resolve().parent / "data" / "neptune_hull_1998.toml"
 """The shipped model file."""
@@ -165,9 +167,16 @@ class ActivationTable:
 
 @dataclasses.dataclass(frozen=True)
 class MusclesTable:
-    """Where the musculotendon data live."""
+    """Where the musculotendon data live, and which of its parameter tables and curves the model uses.
+
+    ``parameter_set``: ``neptune_hull_1998`` (NH98 Table 1, the default) or ``delp1990`` (Delp et al. 1990
+    lumped); ``muscle_curves``: ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the
+    default) or ``thelen2003``. Curve constants (v_max, force-velocity, damping, knots) come from the data file.
+    """
 
     file: str
+    parameter_set: ParameterSet = ParameterSet.NEPTUNE_HULL_1998
+    muscle_curves: CurveSet = CurveSet.SIMM_SCHUTTE1993
 
 
 @dataclasses.dataclass(frozen=True)

@@ -65,12 +65,16 @@ cycling using a forward dynamic model. J Biomech Eng 120:334-341.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 
 import numpy as np
 from numba import njit
 
+from cyclecli.model.splines import simm_spline_table
+
 __all__ = [
+    "CurveSet",
     "HillCurves",
     "MP_PEAK_FORCE",
     "MP_OPTIMAL_FIBER_LENGTH",
@@ -129,10 +133,55 @@ _C_T_K_LIN = 11  # linear stiffness (F0 per unit strain)
 _C_T_TOE_DENOM_INV = 12  # 1 / (exp(k_toe) - 1)
 _C_INV_SIN_MAX = 13  # 1 / sin(max pennation)
 _C_MIN_LEN = 14  # shortest fibre length / l_o (hard stop)
-_N_CURVE = 15
+_C_KIND = 15  # 0: Thelen (2003) closed forms, 1: SIMM splines (Schutte 1993)
+_C_PE_SHIFT = 16  # f_PE = scale (exp(rate (max(l, floor) - 1)) - shift); scale at _C_PE_INV_DENOM
+_C_PE_FLOOR = 17
+_C_AFL_OFF = 18  # offset of the packed active force-length spline (rows x, y, b, c, d of n knots)
+_C_AFL_N = 19
+_C_T_OFF = 20  # offset of the packed tendon force-strain spline
+_C_T_N = 21
+_N_CURVE = 22
+"""Number of fixed slots of :meth:`HillCurves.as_array`; the spline tables follow them."""
 
 # LLVM fast-math flags safe for this code: no 'nnan'/'ninf' (inf is a documented return value)
 _FASTMATH = {"nsz", "arcp", "contract"}
+
+
+class CurveSet(enum.Enum):
+    """Which normalised force-length and tendon curves a :class:`HillCurves` uses."""
+
+    SIMM_SCHUTTE1993 = "simm_schutte1993"
+    THELEN2003 = "thelen2003"
+
+
+SIMM_ACTIVE_FL_KNOTS = (
+    (-5.307692, -4.307692, -1.923077, -0.884615, -0.269231, 0.230769, 0.461538, 0.52725, 0.62875, 0.71875, 0.86125,
+     1.045, 1.2175, 1.43875, 1.5, 1.615385, 2.0, 2.961538, 3.692308, 5.461538, 9.901902),
+    (0.012188, 0.021899, 0.036466, 0.052493, 0.075312, 0.114158, 0.157859, 0.226667, 0.636667, 0.856667, 0.95,
+     0.993333, 0.77, 0.246667, 0.193821, 0.133252, 0.072683, 0.044417, 0.036341, 0.021899, 0.007332),
+)
+"""SIMM active force-length curve (normalised fibre length, normalised force): the default knots of OpenSim's
+``Schutte1993Muscle_Deprecated`` (read from OpenSim 4.6, bench/opensim_schutte1993_reference.py)."""
+
+SIMM_TENDON_KNOTS = (
+    (-10.0, -0.002, -0.001, 0.0, 0.00131, 0.00281, 0.00431, 0.00581, 0.00731, 0.00881, 0.0103, 0.0118, 0.0123, 9.2,
+     9.201, 9.202, 20.0),
+    (0.0, 0.0, 0.0, 0.0, 0.0108, 0.0257, 0.0435, 0.0652, 0.0915, 0.123, 0.161, 0.208, 0.227, 345.0, 345.0, 345.0,
+     345.0),
+)
+"""SIMM tendon force-strain curve (strain, normalised force): the default knots of OpenSim's
+``Schutte1993Muscle_Deprecated``; F0 is reached at strain 0.03221."""
+
+SIMM_TENDON_STRAIN_AT_F0 = 0.03221064805158711
+"""Strain at which the SimmSpline through :data:`SIMM_TENDON_KNOTS` reaches F0 (root of s(e) = 1; tested)."""
+
+SIMM_PASSIVE_FL_KNOTS = (
+    (-5.0, 0.998, 0.999, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.601, 1.602, 5.0),
+    (0.0, 0.0, 0.0, 0.0, 0.035, 0.12, 0.26, 0.55, 1.17, 2.0, 2.0, 2.0, 2.0),
+)
+"""The passive force-length spline stored as the default of OpenSim's ``Schutte1993Muscle_Deprecated``. OpenSim
+does NOT use it while it is the default: ``calcNonzeroPassiveForce`` then evaluates Raasch & Schutte's
+exponential ``exp(8 (l - 1)) / e^4`` instead (so do we); kept for the record."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,6 +227,21 @@ class HillCurves:
         minimum active fibre length of OpenSim's ActiveForceLengthCurve (Millard et al. 2013). It matters only
         for a slack musculotendon (e.g. a gastrocnemius at full knee flexion and plantarflexion), where an
         active fibre would otherwise shorten without limit because the Gaussian f_L never reaches 0.
+    curve_set : CurveSet
+        ``THELEN2003`` (the closed forms above; the field default) or ``SIMM_SCHUTTE1993``: the active
+        force-length and tendon force-strain curves are SIMM's natural cubic splines (the knots below,
+        evaluated as OpenSim's SimmSpline, :mod:`cyclecli.model.splines`) and the passive curve is
+        ``exp(passive_fl_exp_rate (l - 1) - passive_fl_exp_offset)``, as OpenSim's Schutte1993Muscle_Deprecated
+        computes them with its default properties. :meth:`simm_schutte1993` fills the knots.
+    active_fl_knots : tuple of two tuples
+        (normalised lengths, values) of the SIMM active force-length spline; values < 0 are clipped to 0.
+    tendon_knots : tuple of two tuples
+        (strains, normalised forces) of the SIMM tendon spline, the strain axis as stored; with SIMM curves the
+        strain axis is scaled so that F0 is reached at ``tendon_strain_at_f0`` (no scaling when that equals
+        the spline's own value, :data:`SIMM_TENDON_STRAIN_AT_F0`).
+    passive_fl_exp_rate, passive_fl_exp_offset : float
+        Constants 8 and 4 of the SIMM/Schutte passive exponential (1 F0 at 1.5 l_o, 0.018 F0 at l_o); it is
+        positive at every length, so with SIMM curves a fibre carries a small passive force below l_o too.
 
     Notes
     -----
@@ -208,10 +272,30 @@ class HillCurves:
     tendon_toe_shape_factor: float = 3.0
     max_pennation_rad: float = math.acos(0.1)
     min_fiber_length_norm: float = 0.4441
+    curve_set: CurveSet = CurveSet.THELEN2003
+    active_fl_knots: tuple = ()
+    tendon_knots: tuple = ()
+    passive_fl_exp_rate: float = 8.0
+    passive_fl_exp_offset: float = 4.0
 
     def __post_init__(self):
+        if not isinstance(self.curve_set, CurveSet):
+            object.__setattr__(self, "curve_set", CurveSet(self.curve_set))
+        for name in ("active_fl_knots", "tendon_knots"):
+            knots = getattr(self, name)
+            if knots:
+                xs, ys = (tuple(float(v) for v in row) for row in knots)
+                if len(xs) != len(ys) or len(xs) < 4 or not all(b > a for a, b in zip(xs, xs[1:], strict=False)):
+                    raise ValueError(f"HillCurves.{name} must be (x, y) of >= 4 knots with increasing x")
+                if not all(math.isfinite(v) for v in xs + ys):
+                    raise ValueError(f"HillCurves.{name} must be finite")
+                object.__setattr__(self, name, (xs, ys))
+        if self.curve_set is CurveSet.SIMM_SCHUTTE1993 and not (self.active_fl_knots and self.tendon_knots):
+            raise ValueError("HillCurves with curve_set simm_schutte1993 need active_fl_knots and tendon_knots")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if isinstance(v, (tuple, CurveSet)):
+                continue
             if not math.isfinite(v):
                 raise ValueError(f"HillCurves.{f.name} must be finite, got {v!r}")
         positive = ("max_contraction_velocity_lopt_s", "active_fl_shape_factor", "passive_fl_strain_at_f0",
@@ -233,17 +317,70 @@ class HillCurves:
 
     @classmethod
     def neptune_hull_1998(cls) -> HillCurves:
-        """The curve set used for the NH98 re-creation (the field defaults; sources in the class docstring).
+        """The curve set of the NH98 re-creation: SIMM's curves (:meth:`simm_schutte1993`).
+
+        NH98 used SIMM / Dynamics Pipeline muscles (Delp et al. 1990; Schutte et al. 1993), whose force-length
+        and tendon curves are the splines of :meth:`simm_schutte1993`.
 
         References
         ----------
-        Zajac (1989); Schutte et al. (1993); Thelen (2003); see the module docstring.
+        Neptune & Hull (1998), Methods; Schutte et al. (1993); Delp et al. (1990).
         """
-        return cls()
+        return cls.simm_schutte1993()
+
+    @classmethod
+    def simm_schutte1993(cls, **overrides) -> HillCurves:
+        """SIMM's curves as OpenSim's ``Schutte1993Muscle_Deprecated`` has them by default.
+
+        Active force-length and tendon force-strain: SimmSpline knots (:data:`SIMM_ACTIVE_FL_KNOTS`,
+        :data:`SIMM_TENDON_KNOTS`); passive: ``exp(8 (l - 1)) / e^4``; force-velocity ``kv = 0.15``,
+        ``slope_k = 0.13``, ``fmax = 1.4``, damping 0.1, ``v_max = 1 l_o / time_scale = 10 l_o/s``: the field
+        defaults. ``tendon_strain_at_f0`` is the spline's own (:data:`SIMM_TENDON_STRAIN_AT_F0`).
+
+        References
+        ----------
+        Schutte LM et al. (1993) IEEE Trans Rehabil Eng 1:109-125; OpenSim 4.6
+        ``OpenSim/Actuators/Schutte1993Muscle_Deprecated.cpp`` (constructProperties, calcNonzeroPassiveForce,
+        calcFiberVelocity).
+        """
+        kw = {"curve_set": CurveSet.SIMM_SCHUTTE1993, "active_fl_knots": SIMM_ACTIVE_FL_KNOTS,
+              "tendon_knots": SIMM_TENDON_KNOTS, "tendon_strain_at_f0": SIMM_TENDON_STRAIN_AT_F0}
+        kw.update(overrides)
+        return cls(**kw)
+
+    @classmethod
+    def thelen2003(cls, **overrides) -> HillCurves:
+        """Thelen (2003) force-length and tendon curves with Schutte (1993) force-velocity (the field defaults)."""
+        return cls(**overrides)
+
+    @classmethod
+    def from_record(cls, record, /, *, curve_set) -> HillCurves:
+        """Curves from the ``curves`` record of a muscle data file (constants as data, see docs/muscle-model.md).
+
+        Parameters
+        ----------
+        record : dict
+            ``{"common": {...}, "simm_schutte1993": {...}, "thelen2003": {...}}`` with the field names of this
+            class (knots as ``{"x": [...], "y": [...]}``); missing constants keep their literature defaults.
+        curve_set : CurveSet or str
+        """
+        curve_set = CurveSet(curve_set)
+        kw = {}
+        for part in ("common", curve_set.value):
+            for key, val in record.get(part, {}).items():
+                if key in ("source", "note", "passive_fl_knots_unused"):
+                    continue
+                if key in ("active_fl_knots", "tendon_knots"):
+                    kw[key] = (tuple(val["x"]), tuple(val["y"]))
+                else:
+                    kw[key] = float(val)
+        if curve_set is CurveSet.SIMM_SCHUTTE1993:
+            return cls.simm_schutte1993(**kw)
+        return cls.thelen2003(**kw)
 
     @classmethod
     def from_muscle_set(cls, muscle_set, /, **overrides) -> HillCurves:
-        """The NH98 curve set with the common constants a muscle set carries, so they are defined once.
+        """Thelen (2003) curves with the common constants a muscle set carries, so they are defined once.
 
         Parameters
         ----------
@@ -254,7 +391,7 @@ class HillCurves:
             Further fields of :class:`HillCurves` to change.
         """
         return dataclasses.replace(
-            cls.neptune_hull_1998(),
+            cls.thelen2003(),
             max_contraction_velocity_lopt_s=float(muscle_set.max_contraction_velocity_Lopt_per_s),
             tendon_strain_at_f0=float(muscle_set.tendon_strain_at_peak_force), **overrides)
 
@@ -296,7 +433,33 @@ class HillCurves:
         p[_C_T_TOE_DENOM_INV] = 1.0 / math.expm1(self.tendon_toe_shape_factor)
         p[_C_INV_SIN_MAX] = 1.0 / math.sin(self.max_pennation_rad)
         p[_C_MIN_LEN] = self.min_fiber_length_norm
-        return p
+        p[_C_PE_SHIFT] = 1.0
+        p[_C_PE_FLOOR] = 1.0
+        p[_C_KIND] = 0.0
+        p[_C_AFL_OFF] = p[_C_AFL_N] = p[_C_T_OFF] = p[_C_T_N] = 0.0
+        if self.curve_set is CurveSet.THELEN2003:
+            return p
+        p[_C_KIND] = 1.0
+        p[_C_PE_RATE] = self.passive_fl_exp_rate
+        p[_C_PE_INV_DENOM] = math.exp(-self.passive_fl_exp_offset)
+        p[_C_PE_SHIFT] = 0.0
+        p[_C_PE_FLOOR] = 0.0  # no floor in practice: fibres stay above min_fiber_length_norm
+        afl = self.active_fl_table()
+        ten = self.tendon_table()
+        p[_C_AFL_OFF] = _N_CURVE
+        p[_C_AFL_N] = afl.shape[1]
+        p[_C_T_OFF] = _N_CURVE + afl.size
+        p[_C_T_N] = ten.shape[1]
+        return np.concatenate([p, afl.ravel(), ten.ravel()])
+
+    def active_fl_table(self) -> np.ndarray:
+        """Packed SimmSpline (5, n) of the active force-length curve (SIMM curves only)."""
+        return simm_spline_table(*self.active_fl_knots)
+
+    def tendon_table(self) -> np.ndarray:
+        """Packed SimmSpline (5, n) of the tendon curve, strain axis scaled to ``tendon_strain_at_f0``."""
+        x, y = (np.asarray(v, dtype=float) for v in self.tendon_knots)
+        return simm_spline_table(x * (self.tendon_strain_at_f0 / SIMM_TENDON_STRAIN_AT_F0), y)
 
 
 def pack_muscle_parameters(*, peak_isometric_force_N, optimal_fiber_length_m, tendon_slack_length_m,
@@ -364,15 +527,43 @@ def muscle_table_from_set(muscle_set, /, *, legs: int = 2) -> np.ndarray:
 # numpy route: the curves as plain vectorised functions
 # =============================================================================================================
 
+def _spline_numpy(table, t):
+    """Readable numpy evaluation of a packed SimmSpline (5, n): value and slope, linear outside the knots."""
+    t = np.asarray(t, dtype=float)
+    x, y, b, c, d = table
+    n = x.size
+    j = np.clip(np.searchsorted(x, t, side="right") - 1, 0, n - 2)
+    h = t - x[j]
+    val = y[j] + h * (b[j] + h * (c[j] + h * d[j]))
+    slope = b[j] + h * (2.0 * c[j] + 3.0 * d[j] * h)
+    left = t < x[0]
+    right = t > x[-1]
+    val = np.where(left, y[0] + (t - x[0]) * b[0], np.where(right, y[-1] + (t - x[-1]) * b[-1], val))
+    slope = np.where(left, b[0], np.where(right, b[-1], slope))
+    return val, slope
+
+
 def active_force_length(fiber_length_norm, /, *, curves: HillCurves):
-    """Active force-length multiplier ``f_L = exp(-(l - 1)^2 / gamma)``; ``l = l_M / l_o``; f_L(1) = 1."""
+    """Active force-length multiplier f_L of ``l = l_M / l_o``.
+
+    Thelen (2003): ``exp(-(l - 1)^2 / gamma)``, f_L(1) = 1. SIMM: the SimmSpline of
+    :data:`SIMM_ACTIVE_FL_KNOTS`, clipped at 0 (as OpenSim's Schutte1993Muscle_Deprecated).
+    """
     x = np.asarray(fiber_length_norm, dtype=float)
+    if curves.curve_set is CurveSet.SIMM_SCHUTTE1993:
+        return np.maximum(_spline_numpy(curves.active_fl_table(), x)[0], 0.0)
     return np.exp(-((x - 1.0) ** 2) / curves.active_fl_shape_factor)
 
 
 def passive_force_length(fiber_length_norm, /, *, curves: HillCurves):
-    """Passive fibre force / F0: ``(exp(k (l - 1)/eps) - 1) / (exp(k) - 1)`` for l > 1, else 0 (Thelen 2003)."""
+    """Passive fibre force / F0 of ``l = l_M / l_o``.
+
+    Thelen (2003): ``(exp(k (l - 1)/eps) - 1) / (exp(k) - 1)`` for l > 1, else 0. SIMM (Raasch & Schutte, as
+    OpenSim's ``calcNonzeroPassiveForce``): ``exp(8 (l - 1)) / e^4`` at every length.
+    """
     x = np.asarray(fiber_length_norm, dtype=float)
+    if curves.curve_set is CurveSet.SIMM_SCHUTTE1993:
+        return np.exp(curves.passive_fl_exp_rate * (x - 1.0) - curves.passive_fl_exp_offset)
     k = curves.passive_fl_shape_factor
     val = np.expm1(k * (x - 1.0) / curves.passive_fl_strain_at_f0) / math.expm1(k)
     return np.where(x > 1.0, val, 0.0)
@@ -401,8 +592,12 @@ def force_velocity(fiber_velocity_norm, /, *, curves: HillCurves):
 
 
 def tendon_force_length(tendon_strain, /, *, curves: HillCurves):
-    """Tendon force / F0 of the tendon strain: 0 when slack, exponential toe, then linear (see HillCurves)."""
+    """Tendon force / F0 of the tendon strain: 0 when slack; Thelen: exponential toe, then linear (see
+    HillCurves); SIMM: the SimmSpline of :data:`SIMM_TENDON_KNOTS`.
+    """
     e = np.asarray(tendon_strain, dtype=float)
+    if curves.curve_set is CurveSet.SIMM_SCHUTTE1993:
+        return np.where(e <= 0.0, 0.0, _spline_numpy(curves.tendon_table(), np.maximum(e, 0.0))[0])
     et = curves.tendon_toe_strain
     ft = curves.tendon_toe_force_norm
     k = curves.tendon_toe_shape_factor
@@ -412,10 +607,26 @@ def tendon_force_length(tendon_strain, /, *, curves: HillCurves):
 
 
 def tendon_strain_from_force(tendon_force_norm, /, *, curves: HillCurves):
-    """Inverse of :func:`tendon_force_length` for forces >= 0 (closed form); 0 for a zero force."""
+    """Inverse of :func:`tendon_force_length` for forces >= 0 (closed form for Thelen, bisection on the
+    monotonic spline for SIMM); 0 for a zero force.
+    """
     f = np.asarray(tendon_force_norm, dtype=float)
     if np.any(f < 0):
         raise ValueError("tendon force must be >= 0")
+    if curves.curve_set is CurveSet.SIMM_SCHUTTE1993:
+        table = curves.tendon_table()
+        lo = np.zeros_like(f)
+        hi = np.full_like(f, 10.0 * curves.tendon_strain_at_f0)
+        while np.any(tendon_force_length(hi, curves=curves) < f):
+            hi = np.where(tendon_force_length(hi, curves=curves) < f, 2.0 * hi, hi)
+        for _ in range(200):  # bisection: the spline is increasing for strain > 0
+            mid = 0.5 * (lo + hi)
+            below = _spline_numpy(table, mid)[0] < f
+            lo = np.where(below, mid, lo)
+            hi = np.where(below, hi, mid)
+            if np.all(hi - lo <= 1e-16 + 1e-15 * hi):
+                break
+        return np.where(f <= 0.0, 0.0, 0.5 * (lo + hi))
     et = curves.tendon_toe_strain
     ft = curves.tendon_toe_force_norm
     k = curves.tendon_toe_shape_factor
@@ -483,10 +694,40 @@ def _invert_force_velocity(g, c, p):
     return math.inf  # no damping and a force above the eccentric asymptote: no solution
 
 
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH, inline="always")
+def _spline_packed(p, off, n, t):
+    """Value and slope of the SimmSpline packed in ``p[off : off + 5 n]`` (rows x, y, b, c, d) at ``t``.
+
+    The one compiled curve evaluator of every kernel. Branch-light: the interval is found by a select loop
+    over the interior knots (no data-dependent jumps, so a loop over muscles calling it can vectorise), and the
+    linear extrapolation outside the knots (OpenSim's SimmSpline) is selected, not branched to.
+    """
+    j = 0
+    for k in range(1, n - 1):
+        j = k if t >= p[off + k] else j
+    x0 = p[off]
+    xn = p[off + n - 1]
+    h = t - p[off + j]
+    b = p[off + 2 * n + j]
+    c = p[off + 3 * n + j]
+    d = p[off + 4 * n + j]
+    val = p[off + n + j] + h * (b + h * (c + h * d))
+    slope = b + h * (2.0 * c + 3.0 * d * h)
+    b0 = p[off + 2 * n]
+    bn = p[off + 3 * n - 1]
+    val = p[off + n] + (t - x0) * b0 if t < x0 else val
+    slope = b0 if t < x0 else slope
+    val = p[off + 2 * n - 1] + (t - xn) * bn if t > xn else val
+    slope = bn if t > xn else slope
+    return val, slope
+
+
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _tendon_force_norm(strain, p):
     if strain <= 0.0:
         return 0.0
+    if p[_C_KIND] > 0.5:
+        return _spline_packed(p, int(p[_C_T_OFF]), int(p[_C_T_N]), strain)[0]
     et = p[_C_T_EPS_TOE]
     if strain <= et:
         # exp(.) - 1 rather than expm1: the absolute error (~1e-16 F0) is irrelevant and exp is faster
@@ -496,15 +737,29 @@ def _tendon_force_norm(strain, p):
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _active_fl(ln, p):
+    if p[_C_KIND] > 0.5:
+        v = _spline_packed(p, int(p[_C_AFL_OFF]), int(p[_C_AFL_N]), ln)[0]
+        return v if v > 0.0 else 0.0
     x = ln - 1.0
     return math.exp(-x * x * p[_C_FL_INV_WIDTH])
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _active_fl_slope(ln, p):
+    """Slope d f_L / d l of the active force-length curve; 0 where the SIMM spline is clipped at 0."""
+    if p[_C_KIND] > 0.5:
+        v, dv = _spline_packed(p, int(p[_C_AFL_OFF]), int(p[_C_AFL_N]), ln)
+        return dv if v > 0.0 else 0.0
+    x = ln - 1.0
+    return -2.0 * x * p[_C_FL_INV_WIDTH] * math.exp(-x * x * p[_C_FL_INV_WIDTH])
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _passive_fl(ln, p):
-    if ln <= 1.0:
-        return 0.0
-    return (math.exp(p[_C_PE_RATE] * (ln - 1.0)) - 1.0) * p[_C_PE_INV_DENOM]
+    """``scale (exp(rate (max(l, floor) - 1)) - shift)``: Thelen (floor 1, shift 1) or SIMM (shift 0)."""
+    if ln <= p[_C_PE_FLOOR]:
+        ln = p[_C_PE_FLOOR]
+    return (math.exp(p[_C_PE_RATE] * (ln - 1.0)) - p[_C_PE_SHIFT]) * p[_C_PE_INV_DENOM]
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
@@ -554,7 +809,7 @@ def fiber_velocity_norm(force_norm_velocity_part, isometric_active_norm, curve_p
         ``g = F_T / (F0 cos alpha) - f_PE(l)``: the force carried by the contractile and damping elements.
     isometric_active_norm : float
         ``c = a f_L(l) >= 0``.
-    curve_params : ndarray, shape (15,)
+    curve_params : ndarray
         :meth:`HillCurves.as_array`.
 
     Returns
@@ -587,7 +842,7 @@ def tendon_force_and_fiber_velocity(lmt_m, lm_m, activation, muscle_params, curv
         Activations in [0, 1].
     muscle_params : ndarray, shape (n, 4)
         :func:`pack_muscle_parameters`.
-    curve_params : ndarray, shape (15,)
+    curve_params : ndarray
         :meth:`HillCurves.as_array`.
     force_out_N : ndarray, shape (n,)
         Filled with the tendon force F_T (N), the force the musculotendon applies along its path.
@@ -708,6 +963,13 @@ def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm
     inv_sin = p[_C_INV_SIN_MAX]
     min_len = p[_C_MIN_LEN]
     vmax = p[_C_VMAX]
+    pe_shift = p[_C_PE_SHIFT]
+    pe_floor = p[_C_PE_FLOOR]
+    simm = p[_C_KIND] > 0.5
+    afl_off = int(p[_C_AFL_OFF])
+    afl_n = int(p[_C_AFL_N])
+    t_off = int(p[_C_T_OFF])
+    t_n = int(p[_C_T_N])
     half_inv_beta = 0.5 / beta
     for i in range(n):
         f0 = muscle_params[i, MP_PEAK_FORCE]
@@ -721,13 +983,19 @@ def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm
         x = math.sqrt(lm_eff * lm_eff - h * h)
         cosa = x / lm_eff
         strain = (lmt_m[lmt_row, lmt_offset + i] - x - lts) / lts
-        toe = f_toe * (_exp_poly(k_toe_et * min(max(strain, 0.0), et)) - 1.0) * toe_den
-        lin = f_toe + k_lin * (strain - et)
-        ft = 0.0 if strain <= 0.0 else (toe if strain <= et else lin)
         ln = lm / lo
-        xx = ln - 1.0
-        c = act * _exp_poly(-xx * xx * inv_w)  # a f_L
-        g = ft / cosa - (_exp_poly(pe_rate * (max(ln, 1.0) - 1.0)) - 1.0) * pe_den  # F_T / cos(alpha) - f_PE
+        if simm:  # loop-invariant: LLVM unswitches the loop
+            ft = _spline_packed(p, t_off, t_n, max(strain, 0.0))[0]
+            fl = max(_spline_packed(p, afl_off, afl_n, ln)[0], 0.0)
+        else:
+            toe = f_toe * (_exp_poly(k_toe_et * min(max(strain, 0.0), et)) - 1.0) * toe_den
+            lin = f_toe + k_lin * (strain - et)
+            ft = toe if strain <= et else lin
+            xx = ln - 1.0
+            fl = _exp_poly(-xx * xx * inv_w)
+        ft = 0.0 if strain <= 0.0 else ft
+        c = act * fl  # a f_L
+        g = ft / cosa - (_exp_poly(pe_rate * (max(ln, pe_floor) - 1.0)) - pe_shift) * pe_den  # F_T/cos(alpha) - f_PE
         # the three branches of _invert_force_velocity, cancellation-free roots
         pc = A * (c + beta) + g
         qc = A * (g - c)
@@ -783,6 +1051,8 @@ def _tendon_slope_norm(strain, p):
     """Slope of the tendon curve, d f_T / d strain."""
     if strain <= 0.0:
         return 0.0
+    if p[_C_KIND] > 0.5:
+        return _spline_packed(p, int(p[_C_T_OFF]), int(p[_C_T_N]), strain)[1]
     et = p[_C_T_EPS_TOE]
     if strain <= et:
         k = p[_C_T_K_TOE]
@@ -859,6 +1129,9 @@ def _mt_kernel_with_slopes(lmt, lm, a, f0, lo, lts, h, p):
     et = p[_C_T_EPS_TOE]
     if ftn <= 0.0:
         kt = 0.0
+    elif p[_C_KIND] > 0.5:
+        xt, _ = _along_tendon(lm, h, p)
+        kt = _tendon_slope_norm((lmt - xt - lts) / lts, p)
     elif ftn <= p[_C_T_F_TOE]:
         kt = p[_C_T_K_TOE] / et * (ftn + p[_C_T_F_TOE] * p[_C_T_TOE_DENOM_INV])
     else:
@@ -872,10 +1145,13 @@ def _mt_kernel_with_slopes(lmt, lm, a, f0, lo, lts, h, p):
     dft_dl = -kt * dx_dl / lts
     ln = lm / lo
     dfpe_dl = 0.0
-    if ln > 1.0:  # f_PE' = rate (f_PE + 1/(e^k - 1)) / l_o, from the value already computed
-        dfpe_dl = p[_C_PE_RATE] * (fpe + p[_C_PE_INV_DENOM]) / lo
+    if ln > p[_C_PE_FLOOR]:  # f_PE' = rate (f_PE + shift scale) / l_o, from the value already computed
+        dfpe_dl = p[_C_PE_RATE] * (fpe + p[_C_PE_SHIFT] * p[_C_PE_INV_DENOM]) / lo
     dg_dl = dft_dl / cosa - ftn * dcos_dl / (cosa * cosa) - dfpe_dl
-    dc_dl = -2.0 * (ln - 1.0) * p[_C_FL_INV_WIDTH] * a * fl / lo
+    if p[_C_KIND] > 0.5:
+        dc_dl = a * _active_fl_slope(ln, p) / lo
+    else:  # from the value already computed (no second exp)
+        dc_dl = -2.0 * (ln - 1.0) * p[_C_FL_INV_WIDTH] * a * fl / lo
     dh_dv = a * fl * _force_velocity_slope(vn, p) + beta
     if dh_dv > 0.0:
         dvn_dl = (dg_dl - dc_dl * _force_velocity(vn, p)) / dh_dv
@@ -999,7 +1275,7 @@ def musculotendon_outputs(lmt_m, lm_m, activation, /, *, muscle_params, curve_pa
         (each entry uses the row of ``muscle_params`` with the same index).
     muscle_params : ndarray, shape (n, 4)
         :func:`pack_muscle_parameters`.
-    curve_params : ndarray, shape (15,)
+    curve_params : ndarray
         :meth:`HillCurves.as_array`.
 
     Returns
@@ -1095,7 +1371,7 @@ def equilibrium_fiber_lengths(lmt_m, activation, /, *, muscle_params, curve_para
         Activations.
     muscle_params : ndarray, shape (n, 4)
         :func:`pack_muscle_parameters`.
-    curve_params : ndarray, shape (15,)
+    curve_params : ndarray
         :meth:`HillCurves.as_array`.
     vmt_m_s : array_like, shape (n,), optional
         Musculotendon lengthening velocities (m/s). None: isometric equilibrium (fibre velocity zero).

@@ -4,7 +4,8 @@ Two tables, both from the shipped data file ``cyclecli/model/data/muscles_neptun
 :mod:`cyclecli.model.build_muscle_data` from the Delp-lineage reference geometry; nothing at run time reads the
 reference folder):
 
-* :class:`MuscleSet`: per-actuator Hill-model parameters (:meth:`MuscleSet.neptune_hull_1998`);
+* :class:`MuscleSet`: per-actuator Hill-model parameters: NH98 Table 1 (:meth:`MuscleSet.neptune_hull_1998`, the
+  default) or the lumped Delp (1990) values (:meth:`MuscleSet.delp1990`);
 * :class:`MuscleGeometry`: per-actuator polynomial musculotendon length ``L(q)`` in the joint coordinates
   ``q = (hip_flexion, knee_flexion, ankle_dorsiflexion)`` (rad) and the exact Delp paths they were fitted to.
 
@@ -28,6 +29,7 @@ control. Crit Rev Biomed Eng 17:359-411.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import itertools
 import json
@@ -76,6 +78,13 @@ MAX_CONTRACTION_VELOCITY_LOPT_PER_S = 10.0
 
 TENDON_STRAIN_AT_PEAK_FORCE = 0.033
 """Tendon strain at peak isometric force, common to all tendons (Zajac 1989)."""
+
+
+class ParameterSet(enum.Enum):
+    """Musculotendon parameter table of the muscle data file (``[muscles] parameter_set`` of the model file)."""
+
+    NEPTUNE_HULL_1998 = "neptune_hull_1998"  # NH98 Table 1 (the default)
+    DELP1990 = "delp1990"  # Delp et al. (1990) values lumped into the 15 actuators
 
 
 def _read_json(path: Path) -> dict:
@@ -179,52 +188,95 @@ class MuscleSet:
 
     @classmethod
     def neptune_hull_1998(cls, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
-        """The 15 actuators of Neptune & Hull (1998), parameters after Delp et al. (1990).
+        """The 15 actuators of Neptune & Hull (1998) with exactly the parameters of their Table 1.
 
-        Table 1 of Neptune & Hull (1998) was not available to this project. Their model was built on Delp et
-        al. (1990), so the values here are Delp's SIMM lower-limb model values (``leg_r.msl``; semimembranosus
-        Lopt/Lts taken un-swapped, 0.080/0.359 m, as in gait2392) lumped into the 15 NH98 actuators: peak
-        isometric forces of the components summed; optimal fibre length, tendon slack length and pennation
-        force-weighted (weights ``F0_i / sum F0``). Components (gait2392 names): gluteus maximus = glut_max1-3,
-        adductor magnus = add_mag1-3, medial hamstrings = semimem + semiten, other plantarflexors = tib_post +
-        flex_dig + flex_hal + per_brev + per_long, gastrocnemius = med_gas + lat_gas. The numbers are listed in
-        ``docs/muscle-geometry.md``.
+        Table 1 rows map to our actuators by name (BF-short -> biceps_femoris_short, GAS -> gastrocnemius, RF,
+        TA, ...); NH98 list three vasti VAS-1/2/3 without naming them: VAS-1 (slack 0.221 m) -> vastus
+        lateralis, VAS-2 (0.157 m) -> vastus intermedius, VAS-3 (0.081 m) -> vastus medialis, the order of the
+        Delp (1990) slack lengths of these paths (docs/muscle-model.md discusses the choice and the
+        alternative). Paths are Delp's (:class:`MuscleGeometry`).
 
         Parameters
         ----------
         geometry_scale : float, keyword-only
             Uniform scale of the 1.80 m Delp leg (:data:`DEFAULT_GEOMETRY_SCALE` for the paper's 1.79 m mean
-            rider); optimal fibre and tendon slack lengths scale by it, forces and angles do not.
+            rider); optimal fibre and tendon slack lengths scale by it, forces and angles do not (1 gives
+            Table 1 exactly).
         path : path-like, optional
             Muscle data file (default: the shipped one).
 
         References
         ----------
-        Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I.
-        Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341.
+        Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341, Table 1.
         """
+        return cls.from_parameter_set(ParameterSet.NEPTUNE_HULL_1998, geometry_scale=geometry_scale, path=path)
+
+    @classmethod
+    def delp1990(cls, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
+        """Delp et al. (1990) parameters lumped into the 15 NH98 actuators (the named alternative to Table 1).
+
+        Delp's SIMM lower-limb model values (``leg_r.msl``; semimembranosus Lopt/Lts taken un-swapped,
+        0.080/0.359 m, as in gait2392): peak isometric forces of the components summed; optimal fibre length,
+        tendon slack length and pennation force-weighted (weights ``F0_i / sum F0``). Components (gait2392
+        names): gluteus maximus = glut_max1-3, adductor magnus = add_mag1-3, medial hamstrings = semimem +
+        semiten, other plantarflexors = tib_post + flex_dig + flex_hal + per_brev + per_long, gastrocnemius =
+        med_gas + lat_gas. The numbers are listed in ``docs/muscle-geometry.md``.
+
+        Parameters
+        ----------
+        geometry_scale, path
+            As :meth:`neptune_hull_1998`.
+
+        References
+        ----------
+        Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I.
+        """
+        return cls.from_parameter_set(ParameterSet.DELP1990, geometry_scale=geometry_scale, path=path)
+
+    @classmethod
+    def from_parameter_set(cls, parameter_set, /, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
+        """The muscle set of one parameter table of the data file (``parameter_sets.<name>``).
+
+        Parameters
+        ----------
+        parameter_set : ParameterSet or str
+        geometry_scale, path
+            As :meth:`neptune_hull_1998`.
+        """
+        parameter_set = ParameterSet(parameter_set)
         rec, path = _load_record(path)
         acts = _require(rec, "actuators", path=path, where="")
         if not isinstance(acts, list) or [a.get("name") for a in acts] != list(MUSCLE_NAMES):
             raise UserInputError(f"actuators must be the 15 muscles {', '.join(MUSCLE_NAMES)} in this order",
                                  path=path, key="actuators")
-        cols = {}
-        for key in ("peak_isometric_force_N", "optimal_fiber_length_m", "tendon_slack_length_m",
-                    "pennation_at_optimal_rad"):
-            vals = [_require(a, key, path=path, where=f"actuators.{a['name']}") for a in acts]
-            arr = np.asarray(vals, dtype=float)
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise UserInputError("expected finite non-negative numbers", path=path, key=f"actuators.*.{key}")
-            cols[key] = arr
         groups = tuple(a["group"] for a in acts)
         if groups != MUSCLE_GROUPS:
             raise UserInputError(f"groups must be {MUSCLE_GROUPS}", path=path, key="actuators.*.group")
+        sets = _require(rec, "parameter_sets", path=path, where="")
+        table = _require(_require(sets, parameter_set.value, path=path, where="parameter_sets"), "muscles",
+                         path=path, where=f"parameter_sets.{parameter_set.value}")
+        where = f"parameter_sets.{parameter_set.value}.muscles"
+        cols = {}
+        for key in ("peak_isometric_force_N", "optimal_fiber_length_m", "tendon_slack_length_m",
+                    "pennation_at_optimal_deg"):
+            vals = [_require(_require(table, n, path=path, where=where), key, path=path, where=f"{where}.{n}")
+                    for n in MUSCLE_NAMES]
+            try:
+                arr = np.asarray(vals, dtype=float)
+            except (TypeError, ValueError):
+                raise UserInputError("expected numbers", path=path, key=f"{where}.*.{key}") from None
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise UserInputError("expected finite non-negative numbers", path=path, key=f"{where}.*.{key}")
+            cols[key] = arr
+        common = rec.get("curves", {}).get("common", {})
         return cls(names=MUSCLE_NAMES, groups=groups,
                    peak_isometric_force_N=_readonly(cols["peak_isometric_force_N"]),
                    optimal_fiber_length_m=_readonly(cols["optimal_fiber_length_m"] * geometry_scale),
                    tendon_slack_length_m=_readonly(cols["tendon_slack_length_m"] * geometry_scale),
-                   pennation_at_optimal_rad=_readonly(cols["pennation_at_optimal_rad"]),
-                   components=tuple(tuple(a["components"]) for a in acts), geometry_scale=float(geometry_scale))
+                   pennation_at_optimal_rad=_readonly(np.radians(cols["pennation_at_optimal_deg"])),
+                   components=tuple(tuple(a["components"]) for a in acts), geometry_scale=float(geometry_scale),
+                   max_contraction_velocity_Lopt_per_s=float(common.get("max_contraction_velocity_lopt_s",
+                                                                        MAX_CONTRACTION_VELOCITY_LOPT_PER_S)))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -333,6 +385,31 @@ class MuscleGeometry:
                 length[:, i] += wk * ln
                 arm[:, i] += wk * r
         return length, arm
+
+
+def load_hill_curves(path=None, /, *, curve_set="simm_schutte1993"):
+    """Normalised muscle curves and common constants from the ``curves`` record of a muscle data file.
+
+    Parameters
+    ----------
+    path : path-like, optional
+        Muscle data file (default: the shipped one).
+    curve_set : CurveSet or str
+        ``simm_schutte1993`` (default) or ``thelen2003``.
+
+    Returns
+    -------
+    HillCurves
+        With every constant the file gives (v_max, force-velocity, damping, the curve knots or constants).
+    """
+    from cyclecli.model.muscle import HillCurves
+
+    rec, path = _load_record(path)
+    curves = _require(rec, "curves", path=path, where="")
+    try:
+        return HillCurves.from_record(curves, curve_set=curve_set)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise UserInputError(f"invalid curve record: {exc}", path=path, key="curves") from None
 
 
 def skeleton_from_record(rec: dict, /) -> LegSkeleton:

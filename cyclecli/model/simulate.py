@@ -30,10 +30,11 @@ Integrators (:class:`cyclecli.model.model.Integrator`):
   0.29 %, up to 7.9 %. Not the default.
 * ``ros2``: the two-stage linearly implicit Rosenbrock W-method ROS2 (Verwer et al. 1999; order 2
   for any Jacobian approximation, L-stable for the exact one) with a fixed step and the Jacobian approximated by
-  its diagonal for the fibre lengths and activations (``d l_M'/d l_M`` from the muscle kernel, ``-1/tau`` for
-  activation) and zero for the mechanical states. The mechanics are then integrated by the explicit trapezoidal
-  (Heun) rule while the stiff fibre states (eigenvalues down to about -1e4 1/s at low activation with a taut
-  tendon) are integrated stably. Stable at large steps but inaccurate: 5 % error at 1 ms, 2 % at 0.5 ms.
+  its diagonal for the fibre lengths and activations (``d l_M'/d l_M`` from the muscle kernel; ``-(c1 u + c2)``
+  or ``-c2`` for activation, NH98 eq. 2) and zero for the mechanical states. The mechanics are then integrated by
+  the explicit trapezoidal (Heun) rule while the stiff fibre states (eigenvalues down to about -1e4 1/s at low
+  activation with a taut tendon) are integrated stably. Stable at large steps but inaccurate: 5 % error at 1 ms,
+  2 % at 0.5 ms.
 * ``radau``: scipy ``solve_ivp(method="Radau")`` at tight tolerance on the same compiled right-hand side: the
   reference integrator.
 
@@ -56,7 +57,7 @@ import numba
 import numpy as np
 
 from cyclecli.conventions import GRAVITY_M_S2, TRACKED_QUANTITIES, crank_torque
-from cyclecli.model.activation import activation_rate_scalar
+from cyclecli.model.activation import activation_decay_rate, activation_rate_scalar
 from cyclecli.model.crankload import MODE_CODES, crank_load_torque, rpm_to_rad_s
 from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_force, solve3
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
@@ -74,6 +75,7 @@ from cyclecli.model.musclegeometry import (
     MUSCLE_NAMES,
     MuscleSet,
     horner_codes,
+    load_hill_curves,
     load_muscle_geometry,
     mtu_length_and_moment_arms_into,
 )
@@ -197,7 +199,8 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
         return hit
     t = model.tables
     if muscles_on:
-        muscles = MuscleSet.neptune_hull_1998(geometry_scale=t.rider.geometry_scale, path=model.muscle_file)
+        muscles = MuscleSet.from_parameter_set(t.muscles.parameter_set, geometry_scale=t.rider.geometry_scale,
+                                               path=model.muscle_file)
         geometry = load_muscle_geometry(model.muscle_file)
         exponents, coefficients = geometry.exponents, geometry.coefficients
         mp15 = pack_muscle_parameters(peak_isometric_force_N=muscles.peak_isometric_force_N,
@@ -212,7 +215,12 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
         mp15 = np.ones((N_MUS_LEG, 4))
         from cyclecli.model.excitation import MUSCLE_GROUPS as groups
     mp = np.ascontiguousarray(np.vstack([mp15, mp15]))
-    curves = HillCurves.neptune_hull_1998().as_array()
+    # curve constants from the model data and config (not the literature defaults): a changed v_max, damping or
+    # curve knot in the data file changes the simulation
+    if muscles_on:
+        curves = load_hill_curves(model.muscle_file, curve_set=t.muscles.muscle_curves).as_array()
+    else:
+        curves = HillCurves.neptune_hull_1998().as_array()
     sc = np.zeros(len(_SC))
     c, f = t.crank_load, t.friction
     sc[SC["crank_inertia"]] = model.crank_inertia_kgm2
@@ -481,8 +489,8 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
 
     ``y' = c * y + N(y)`` per state, with ``c`` frozen over the step: 0 for the six mechanical states (the step
     is then exactly classical RK4 for them), ``dv_M/dl_M`` of each fibre from the stiff kernel evaluated in
-    ``f0`` (``mus[5]``), and ``-1/tau`` for each activation (``tau`` = activation or deactivation time constant
-    as ``u > a`` at the step start; exact, since u is constant within a step and a does not cross u). The
+    ``f0`` (``mus[5]``), and ``-k`` for each activation (NH98 eq. 2: ``k = c1 u + c2`` when ``u >= a`` at the step
+    start, ``c2`` otherwise; exact, since u is constant within a step and a does not cross u). The
     stiff fibre and activation decays are integrated by their exponentials, so the step is not limited by the
     fastest fibre (RK4 needs ``|h c| < 2.78``). ``f0`` holds ``f(y)`` on entry; ``yb``, ``k3``, ``k4``, ``yc``
     and ``f1`` are work arrays; ``etd`` rows: c, e^(hc), e^(hc/2), Q, F1, F2, F3, y_a.
@@ -508,7 +516,7 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
                 c = mus[5, i - 6]
             else:
                 m = i - 6 - N_MUS
-                c = -1.0 / (sc[10] if mus[4, m] > y[i] else sc[11])
+                c = -activation_decay_rate(mus[4, m], y[i], sc[10], sc[11])  # NH98 eq. 2, linear in a
             zz = c * hs
             e, p1, p2, p3 = _phi123(zz)
             e2, q1, _, _ = _phi123(0.5 * zz)
@@ -605,14 +613,12 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, j
                 if hs < 1e-9:
                     hs = 1e-9
         if method == 0:
-            # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -1/tau
+            # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -k (NH98 eq. 2)
             for i in range(6, 6 + N_MUS):
                 w[i] = 1.0 / (1.0 - gamma * hs * mus[5, i - 6])
             for i in range(N_MUS):
-                u = mus[4, i]
-                a = y[6 + N_MUS + i]
-                tau_a = sc[10] if u > a else sc[11]
-                w[6 + N_MUS + i] = 1.0 / (1.0 + gamma * hs / tau_a)
+                k_a = activation_decay_rate(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])  # -d(da/dt)/da
+                w[6 + N_MUS + i] = 1.0 / (1.0 + gamma * hs * k_a)
             for i in range(n):
                 k1[i] = w[i] * f0[i]
                 ytmp[i] = y[i] + hs * k1[i]

@@ -1,0 +1,124 @@
+"""Musculotendon parameter sets and curve constants as model data: NH98 Table 1, the delp1990 alternative, and
+the compiled model reading its curve constants from the data file (not from literature defaults)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cyclecli.errors import UserInputError
+from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
+from cyclecli.model.muscle import CurveSet, HillCurves
+from cyclecli.model.musclegeometry import (
+    DEFAULT_DATA_FILE,
+    MUSCLE_NAMES,
+    MuscleSet,
+    ParameterSet,
+    load_hill_curves,
+)
+
+TABLE1 = Path(__file__).resolve().parent / "data" / "nh98_table1.csv"
+
+
+def _table1_rows():
+    with open(TABLE1, encoding="utf-8") as fh:
+        return list(csv.DictReader(line for line in fh if not line.startswith("#")))
+
+
+def test_default_parameter_set_is_table1_exactly():
+    """All 60 numbers of NH98 Table 1 (typed from the paper into tests/data/nh98_table1.csv)."""
+    rows = _table1_rows()
+    assert len(rows) == 15 and sorted(r["actuator"] for r in rows) == sorted(MUSCLE_NAMES)
+    ms = MuscleSet.neptune_hull_1998()
+    n = 0
+    for r in rows:
+        i = MUSCLE_NAMES.index(r["actuator"])
+        assert ms.peak_isometric_force_N[i] == float(r["peak_isometric_force_N"]), r["row"]
+        assert ms.optimal_fiber_length_m[i] == float(r["optimal_fiber_length_m"]), r["row"]
+        assert ms.tendon_slack_length_m[i] == float(r["tendon_slack_length_m"]), r["row"]
+        assert np.degrees(ms.pennation_at_optimal_rad[i]) == pytest.approx(float(r["pennation_deg"]), abs=1e-12)
+        n += 4
+    assert n == 60
+    rec = json.loads(DEFAULT_DATA_FILE.read_text())
+    assert rec["parameter_sets"]["default"] == "neptune_hull_1998"
+    assert "Table 1" in rec["parameter_sets"]["neptune_hull_1998"]["source"]
+    for r in rows:
+        assert rec["parameter_sets"]["neptune_hull_1998"]["muscles"][r["actuator"]]["table1_row"] == r["row"]
+
+
+def test_delp1990_set_is_the_lumped_actuator_table_and_differs_from_table1():
+    rec = json.loads(DEFAULT_DATA_FILE.read_text())
+    delp = MuscleSet.delp1990()
+    for i, a in enumerate(rec["actuators"]):
+        assert delp.peak_isometric_force_N[i] == a["peak_isometric_force_N"]
+        assert delp.tendon_slack_length_m[i] == a["tendon_slack_length_m"]
+        assert delp.pennation_at_optimal_rad[i] == pytest.approx(a["pennation_at_optimal_rad"], rel=1e-14)
+    nh = MuscleSet.neptune_hull_1998()
+    assert MuscleSet.from_parameter_set("delp1990").peak_isometric_force_N.tolist() == \
+        delp.peak_isometric_force_N.tolist()
+    assert not np.array_equal(nh.peak_isometric_force_N, delp.peak_isometric_force_N)
+    assert nh.components == delp.components  # geometry is shared
+
+
+def test_parameter_set_and_curves_are_model_config_choices(tmp_path):
+    m = load_model()
+    assert m.tables.muscles.parameter_set in tuple(ParameterSet)
+    assert m.tables.muscles.muscle_curves is CurveSet.SIMM_SCHUTTE1993
+    text = DEFAULT_MODEL_FILE.read_text().replace('muscle_curves = "simm_schutte1993"', 'muscle_curves = "thelen"')
+    bad = tmp_path / "model.toml"
+    bad.write_text(text)
+    with pytest.raises(UserInputError, match="muscle_curves"):
+        load_model(bad)
+
+
+def test_curves_of_the_data_file():
+    simm = load_hill_curves(curve_set="simm_schutte1993")
+    assert simm == HillCurves.simm_schutte1993()
+    thelen = load_hill_curves(curve_set="thelen2003")
+    assert thelen == HillCurves.thelen2003()
+    assert HillCurves.neptune_hull_1998() == simm
+
+
+def _modified_data(tmp_path, edit):
+    rec = json.loads(DEFAULT_DATA_FILE.read_text())
+    edit(rec)
+    p = tmp_path / "muscles.json"
+    p.write_text(json.dumps(rec))
+    return p
+
+
+def test_compiled_model_takes_curve_constants_from_the_model_data(tmp_path):
+    """The trap: a changed v_max (or damping) in the data file must change the compiled model and the motion."""
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.model import simulate as S
+    from cyclecli.model.muscle import _C_DAMPING, _C_VMAX
+
+    base = load_model()
+    p = _modified_data(tmp_path, lambda r: r["curves"]["common"].update(max_contraction_velocity_lopt_s=6.0,
+                                                                         damping_norm=0.05))
+    changed = dataclasses.replace(base, muscle_file=p)
+    cm0 = S.compile_model(base)
+    cm1 = S.compile_model(changed)
+    assert cm0.curve_params[_C_VMAX] == 10.0 and cm1.curve_params[_C_VMAX] == 6.0
+    assert cm1.curve_params[_C_DAMPING] == 0.05
+    pat = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml")
+    r0 = S.simulate(base, pat, revolutions=1)
+    r1 = S.simulate(changed, pat, revolutions=1)
+    assert r0.ok and r1.ok
+    diff = np.max(np.abs(r0.last_revolution["crank_torque_Nm"] - r1.last_revolution["crank_torque_Nm"]))
+    assert diff > 1.0
+
+
+def test_thelen_curves_selectable_change_the_compiled_curves():
+    from cyclecli.model import simulate as S
+    from cyclecli.model.muscle import _C_KIND
+
+    base = load_model()
+    thelen = base.replace(muscles=dataclasses.replace(base.tables.muscles, muscle_curves=CurveSet.THELEN2003))
+    assert S.compile_model(base).curve_params[_C_KIND] == 1.0
+    assert S.compile_model(thelen).curve_params[_C_KIND] == 0.0
