@@ -172,7 +172,7 @@ SIMM_TENDON_KNOTS = (
 """SIMM tendon force-strain curve (strain, normalised force): the default knots of OpenSim's
 ``Schutte1993Muscle_Deprecated``; F0 is reached at strain 0.03221."""
 
-SIMM_TENDON_STRAIN_AT_F0 = 0.03221064805158711
+SIMM_TENDON_STRAIN_AT_F0 = 0.03221064805165348
 """Strain at which the SimmSpline through :data:`SIMM_TENDON_KNOTS` reaches F0 (root of s(e) = 1; tested)."""
 
 SIMM_PASSIVE_FL_KNOTS = (
