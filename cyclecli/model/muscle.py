@@ -27,17 +27,28 @@ Model (all forces normalised by the peak isometric force :math:`F_0`, lengths by
     F_T &= F_0\, f_T(\varepsilon_T), \quad \varepsilon_T = (l_{MT} - l_M\cos\alpha - l_{Ts}) / l_{Ts} \\
     F_T &= F_0\, \tilde F_M \cos\alpha, \qquad l_M \sin\alpha = l_o \sin\alpha_o \ \text{(constant thickness)}
 
-* :math:`f_L = \exp(-(\tilde l_M - 1)^2/\gamma)`, :math:`\gamma = 0.45` (Thelen 2003).
-* :math:`f_{PE} = (\exp(k_{PE}(\tilde l_M - 1)/\varepsilon_{PE}) - 1)/(\exp(k_{PE}) - 1)` for
-  :math:`\tilde l_M > 1`, else 0; :math:`k_{PE} = 4`, :math:`\varepsilon_{PE} = 0.6` (Thelen 2003).
+Two named curve sets (:class:`CurveSet`, ``[muscles] muscle_curves`` of the model file; constants in the muscle
+data file's ``curves`` record):
+
+* ``simm_schutte1993`` (default, :meth:`HillCurves.simm_schutte1993`): SIMM's curves as OpenSim's
+  ``Schutte1993Muscle_Deprecated`` has them by default: :math:`f_L` and :math:`f_T` are SimmSplines (the
+  cubic spline of Forsythe-Malcolm-Moler, linear outside the knots; :data:`SIMM_ACTIVE_FL_KNOTS`,
+  :data:`SIMM_TENDON_KNOTS`; F0 at strain 0.0322), :math:`f_{PE} = e^{8(\tilde l_M - 1)}/e^4` at every length.
+  All kernels evaluate the splines with one compiled evaluator over the packed coefficients.
+* ``thelen2003`` (:meth:`HillCurves.thelen2003`): :math:`f_L = \exp(-(\tilde l_M - 1)^2/\gamma)`,
+  :math:`\gamma = 0.45`; :math:`f_{PE} = (\exp(k_{PE}(\tilde l_M - 1)/\varepsilon_{PE}) - 1)/(\exp(k_{PE}) - 1)`
+  for :math:`\tilde l_M > 1`, else 0, :math:`k_{PE} = 4`, :math:`\varepsilon_{PE} = 0.6`; :math:`f_T`:
+  exponential toe and linear region with the strain at :math:`F_0` set to :math:`\varepsilon_0 = 0.033` (Zajac
+  1989), toe force 0.33 and toe shape factor 3; the toe strain and the linear stiffness follow in closed form
+  from :math:`f_T(\varepsilon_0) = 1` and a continuous slope (Thelen 2003).
+
+Common to both:
+
 * :math:`f_V`: Hill hyperbola :math:`(1 + \tilde v)/(1 - \tilde v/A)` for :math:`-1 \le \tilde v \le 0`,
   0 for :math:`\tilde v < -1`, and the eccentric hyperbola
   :math:`(f_{ecc}\tilde v + d)/(\tilde v + d)` with :math:`d = k_{ecc} A / (A + 1)` for :math:`\tilde v > 0`;
   :math:`A = 0.15`, :math:`f_{ecc} = 1.4`, :math:`k_{ecc} = 0.13` and damping :math:`\beta = 0.1`: the
   constants of Schutte et al. (1993) as coded in the SIMM Dynamics Pipeline / OpenSim ``Schutte1993Muscle``.
-* :math:`f_T`: exponential toe and linear region (Thelen 2003 form) with the strain at :math:`F_0` set to
-  :math:`\varepsilon_0 = 0.033` (Zajac 1989), toe force 0.33 and toe shape factor 3; the toe strain and the
-  linear stiffness follow in closed form from :math:`f_T(\varepsilon_0) = 1` and a continuous slope.
 * A fibre does not shorten below ``min_fiber_length_norm`` = 0.4441 l_o (Millard et al. 2013), nor is its
   pennation taken beyond ``max_pennation_rad`` = acos(0.1).
 
@@ -229,7 +240,7 @@ class HillCurves:
         active fibre would otherwise shorten without limit because the Gaussian f_L never reaches 0.
     curve_set : CurveSet
         ``THELEN2003`` (the closed forms above; the field default) or ``SIMM_SCHUTTE1993``: the active
-        force-length and tendon force-strain curves are SIMM's natural cubic splines (the knots below,
+        force-length and tendon force-strain curves are SIMM's cubic splines (the knots below,
         evaluated as OpenSim's SimmSpline, :mod:`cyclecli.model.splines`) and the passive curve is
         ``exp(passive_fl_exp_rate (l - 1) - passive_fl_exp_offset)``, as OpenSim's Schutte1993Muscle_Deprecated
         computes them with its default properties. :meth:`simm_schutte1993` fills the knots.
