@@ -122,3 +122,17 @@ def test_thelen_curves_selectable_change_the_compiled_curves():
     thelen = base.replace(muscles=dataclasses.replace(base.tables.muscles, muscle_curves=CurveSet.THELEN2003))
     assert S.compile_model(base).curve_params[_C_KIND] == 1.0
     assert S.compile_model(thelen).curve_params[_C_KIND] == 0.0
+
+
+def test_bad_parameter_and_curve_records_are_one_line_errors(tmp_path):
+    p = _modified_data(tmp_path, lambda r: r["parameter_sets"]["neptune_hull_1998"]["muscles"].pop("soleus"))
+    with pytest.raises(UserInputError, match=r"parameter_sets\.neptune_hull_1998\.muscles\.soleus"):
+        MuscleSet.neptune_hull_1998(path=p)
+    MuscleSet.delp1990(path=p)  # the other table is intact
+    p = _modified_data(tmp_path, lambda r: r["curves"]["simm_schutte1993"].update(active_fl_knots={"x": [1, 0],
+                                                                                                   "y": [0, 1]}))
+    with pytest.raises(UserInputError, match="curves"):
+        load_hill_curves(p, curve_set="simm_schutte1993")
+    p = _modified_data(tmp_path, lambda r: r["curves"]["common"].update(no_such_constant=1.0))
+    with pytest.raises(UserInputError, match="curves"):
+        load_hill_curves(p)
