@@ -11,6 +11,7 @@ from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES
 from cyclecli.optimize.criteria import (
     NAMED_CRITERIA,
     Criterion,
+    EmgWeightReading,
     TrackingTargets,
     criterion_from_mapping,
     emg_arrays_from_groups,
@@ -56,9 +57,37 @@ def test_composite_criteria_are_sums_of_their_parts():
     J = {k: evaluate_criterion(c, tracked, X, t) for k, c in NAMED_CRITERIA.items()}
     np.testing.assert_allclose(J["J5"], J["J2"] + J["J3"])
     np.testing.assert_allclose(J["J6"], J["J1"] + J["J3"] + J["J4"])
-    w = 7 * N_GRID / (2 * 8)  # n = 700 tracking points, 8 groups with EMG timing (BFsh uses HAMS, no PSOAS)
+    # NH98 W = n / (2 nmus), n = time steps of one quantity (100), 8 groups with EMG timing (BFsh uses HAMS,
+    # PSOAS none): 6.25
+    w = N_GRID / (2 * 8)
+    assert w == 6.25
     assert emg_weight_w(NAMED_CRITERIA["J7"], t) == pytest.approx(w)
     np.testing.assert_allclose(J["J7"], J["J6"] + w * emg_timing_term(X, t))
+
+
+def test_all_points_reading_of_w_counts_every_tracking_point():
+    t = make_targets()
+    rng = np.random.default_rng(2)
+    tracked = t.mean[None] + rng.normal(size=(3, 7, N_GRID)) * t.sd[None]
+    X = np.concatenate([rng.uniform(0, 360, (3, 18)), rng.uniform(0, 1, (3, 9))], axis=1)
+    j7 = NAMED_CRITERIA["J7"]
+    assert emg_weight_w(j7, t, reading=EmgWeightReading.ALL_POINTS) == pytest.approx(43.75)  # 7 x 100 / 16
+    assert emg_weight_w(j7, t, reading="time_steps") == pytest.approx(6.25)
+    # a criterion tracking two quantities: n = 200 under all_points, still 100 under time_steps
+    two = Criterion("two", (("pedal_force_x", 1.0), ("crank_torque", 1.0), ("emg_timing", 1.0)))
+    assert emg_weight_w(two, t, reading=EmgWeightReading.ALL_POINTS) == pytest.approx(200 / 16)
+    assert emg_weight_w(two, t) == pytest.approx(100 / 16)
+    j6 = evaluate_criterion(NAMED_CRITERIA["J6"], tracked, X, t)
+    for reading, w in ((EmgWeightReading.TIME_STEPS, 6.25), (EmgWeightReading.ALL_POINTS, 43.75)):
+        np.testing.assert_allclose(evaluate_criterion(j7, tracked, X, t, emg_weight_reading=reading),
+                                   j6 + w * emg_timing_term(X, t), rtol=1e-12)
+    # the problem settings carry the reading to the objective
+    sim = types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=np.full(3, 90.0), ok=np.ones(3, bool))
+    for reading, w in (("time_steps", 6.25), ("all_points", 43.75)):
+        prob = ExcitationProblem(lambda X_: sim, j7, t, settings=ProblemSettings(emg_weight_reading=reading))
+        np.testing.assert_allclose(prob.penalised(X, sim), j6 + w * emg_timing_term(X, t), rtol=1e-12)
+    with pytest.raises(ValueError):
+        ProblemSettings(emg_weight_reading="per_muscle")
 
 
 def test_emg_timing_is_circular_and_uses_hams_for_bfsh():

@@ -12,6 +12,7 @@ from cyclecli.conventions import EXCITATION_GROUPS
 from cyclecli.optimize.checkpoint import CheckpointMismatch, load_checkpoint
 from cyclecli.optimize.criteria import NAMED_CRITERIA, TrackingTargets, emg_arrays_from_groups
 from cyclecli.optimize.parallel import ParallelBatchEvaluator
+from cyclecli.optimize.problem import ProblemSettings
 from cyclecli.optimize.run import AnnealSettings, OptimizationInterrupted, optimize
 
 N_GRID = 100
@@ -130,6 +131,12 @@ def test_resume_refuses_another_problem(tmp_path):
     with pytest.raises(CheckpointMismatch) as exc:
         optimize(t, NAMED_CRITERIA["J6"], seed=3, resume=True, model_sha256="0" * 64, **kw)
     assert exc.value.key == "model_sha256"
+    # the reading of W is part of the fingerprint (it changes J7)
+    assert json.loads(ck.read_text())["fingerprint"]["emg_weight_reading"] == "time_steps"
+    with pytest.raises(CheckpointMismatch) as exc:
+        optimize(t, NAMED_CRITERIA["J6"], seed=3, resume=True,
+                 problem_settings=ProblemSettings(emg_weight_reading="all_points"), **kw)
+    assert exc.value.key == "emg_weight_reading"
 
 
 def test_model_digest_follows_the_model_and_muscle_files(tmp_path):

@@ -65,10 +65,14 @@ class _ProgressView:
               help="Parallel workers of the batch simulations (numba threads, or processes with backend = "
                    "\"processes\" in the config) [default: all cores]. Results do not depend on it.")
 @click.option("--resume", is_flag=True, help="Continue the run whose checkpoint.json is in --out.")
+@click.option("--emg-weight-reading", type=click.Choice(["time_steps", "all_points"]), default=None,
+              help="What n is in the J7 EMG weight W = n/(2 nmus) of NH98: time_steps (n = grid points of one "
+                   "quantity, W = 6.25) or all_points (n = quantities x grid points, W = 43.75 for J7) "
+                   "[default: [problem] emg_weight_reading of the configuration, time_steps].")
 @click.option("--config", "config", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="Configuration TOML: schedule [anneal], bounds and penalties [problem], revolutions, model, "
                    "initial excitations (see docs/optimize.md).")
-def command(targets, criterion, out, maxevl, seed, workers, resume, config):
+def command(targets, criterion, out, maxevl, seed, workers, resume, emg_weight_reading, config):
     """Anneal the 27 excitation parameters (onset, offset, magnitude of 9 groups) to track the targets.
 
     Goffe et al. (1994) simulated annealing; a checkpoint is written after every temperature, Ctrl-C stops
@@ -81,7 +85,8 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, config):
     try:
         with _ProgressView(budget) as view:
             result, paths = run_optimize(targets, out, criterion=criterion, config_path=config, seed=seed,
-                                         workers=workers, maxevl=maxevl, resume=resume, progress=view)
+                                         workers=workers, maxevl=maxevl, resume=resume, progress=view,
+                                         emg_weight_reading=emg_weight_reading)
     except OptimizationInterrupted as exc:
         console.print(f"[yellow]interrupted[/yellow] after {exc.n_eval} evaluations; checkpoint "
                       f"{exc.checkpoint_path}; continue with --resume")

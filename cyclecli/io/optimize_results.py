@@ -22,7 +22,8 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
                                 # step0_magnitude
     [problem]                   # ProblemSettings: onset_bounds_deg, offset_bounds_deg, magnitude_bounds,
                                 # target_cadence_rpm, cadence_band_rpm, cadence_penalty_weight,
-                                # stall_cadence_rpm, failure_penalty
+                                # stall_cadence_rpm, failure_penalty,
+                                # emg_weight_reading ("time_steps" | "all_points", what n is in J7's W)
 
 A user criterion file::
 
@@ -56,6 +57,7 @@ from cyclecli.optimize.criteria import (
     NAMED_CRITERIA,
     RMS_ROWS,
     Criterion,
+    EmgWeightReading,
     TrackingTargets,
     criterion_from_mapping,
     emg_arrays_from_groups,
@@ -288,7 +290,7 @@ def _check_grid(targets: TrackingTargets, path, /) -> int:
 
 def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, seed: int = 0,
                  workers: int | None = None, maxevl: int | None = None, resume: bool = False, progress=None,
-                 simulator=None, simulate_best=None):
+                 simulator=None, simulate_best=None, emg_weight_reading: str | None = None):
     """Read the inputs, run :func:`cyclecli.optimize.run.optimize`, write the output folder.
 
     Parameters
@@ -316,6 +318,8 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
         default: :class:`~cyclecli.optimize.parallel.ModelBatchSimulator` over ``workers`` processes.
     simulate_best : callable, optional
         ``simulate_best(x) -> DataFrame`` of the last-revolution muscle table; default: the model's ``simulate``.
+    emg_weight_reading : {"time_steps", "all_points"}, optional
+        Overrides ``[problem] emg_weight_reading`` (what n is in the J7 weight W = n / (2 n_mus)).
 
     Returns
     -------
@@ -336,6 +340,9 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     from cyclecli.optimize.run import optimize, resume_checkpoint_path
 
     config = load_optimize_config(config_path)
+    if emg_weight_reading is not None:
+        config = dataclasses.replace(config, problem=dataclasses.replace(
+            config.problem, emg_weight_reading=EmgWeightReading(emg_weight_reading)))
     crit = load_criterion(criterion)
     raw_targets = read_targets(targets_dir)
     targets = tracking_targets_from(raw_targets, emg_sd_fallback_deg=config.emg_sd_fallback_deg)

@@ -11,12 +11,22 @@ standard deviation on the same crank-angle grid. The EMG timing term (J7) is
           + \left(\frac{\Delta(off_g, \hat{off}_g)}{SD^{off}_g}\right)^2\right],\qquad W = \frac{n}{2\,n_{mus}}
 
 where :math:`\Delta` is the circular difference of crank angles (:func:`cyclecli.conventions.circular_difference_deg`),
-on/off are the excitation block onset and offset of the candidate, n is the number of tracking points of the
-criterion (tracked quantities x grid samples) and :math:`n_{mus}` the number of excitation groups with EMG timing,
-so that the 2 n_mus timing residuals weigh as much as the n tracking points. The HAMS EMG timing is used for both
-the BFsh and HAMS groups; PSOAS has no EMG and is left out.
+on/off are the excitation block onset and offset of the candidate and :math:`n_{mus}` the number of excitation
+groups with EMG timing. The HAMS EMG timing is used for both the BFsh and HAMS groups; PSOAS has no EMG and is
+left out, so n_mus = 8 with the shipped timing table.
 
-The named criteria (NH98 eqs. 5-12): J1 pedal forces Fx, Fy; J2 crank torque; J3 ankle, knee, hip moments;
+What n is (:class:`EmgWeightReading`). NH98 (J7 paragraph after eq. 12): "W was chosen to weight the number of EMG
+data points (onset and offset timing for each muscle) equal to the number of data points in the other tracking
+quantities (W = n/2nmus)", and in eqs. 7-10 n is the upper limit of every sum over i, i.e. "the number of time
+steps" of one tracked curve. Two readings follow:
+
+* ``time_steps`` (default, the formula as written): n = the crank-angle grid size, W = 100 / (2 x 8) = 6.25 on
+  the 100-point grid: the 16 timing residuals together weigh as much as ONE tracked curve.
+* ``all_points`` (the sentence read as "all the data points of the other quantities"): n = tracked quantities x
+  grid size, W = 700 / 16 = 43.75 for J7: the timing weighs as much as all seven curves together. This was
+  cyclecli's reading before; kept as an option to compare.
+
+The named criteriaThe named criteria (NH98 eqs. 5-12): J1 pedal forces Fx, Fy; J2 crank torque; J3 ankle, knee, hip moments;
 J4 crank torque and pedal angle; J5 = J2 + J3; J6 = J1 + J3 + J4; J7 = J6 + J_EMG. In J6 and J7 the crank torque
 enters once (its weight is 1, not 2), i.e. J6 tracks each of the seven quantities once.
 
@@ -29,6 +39,7 @@ using a forward dynamic model. J Biomech Eng 120:334-341.
 from __future__ import annotations
 
 import dataclasses
+import enum
 
 import numpy as np
 
@@ -44,6 +55,18 @@ EMG_SOURCE_GROUP = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", 
 N_GROUPS = len(EXCITATION_GROUPS)
 
 
+class EmgWeightReading(enum.StrEnum):
+    """What n is in the EMG weight W = n / (2 n_mus) of NH98 (see the module docstring)."""
+
+    TIME_STEPS = "time_steps"
+    """n = number of time steps (crank-angle grid points) of one tracked quantity: W = 6.25 on 100 points."""
+    ALL_POINTS = "all_points"
+    """n = tracked quantities x grid points of the criterion: W = 43.75 for J7 on 100 points."""
+
+
+DEFAULT_EMG_WEIGHT_READING = EmgWeightReading.TIME_STEPS
+
+
 @dataclasses.dataclass(frozen=True)
 class Criterion:
     """A tracking criterion: weighted terms over tracked quantities and optionally the EMG timing.
@@ -54,7 +77,7 @@ class Criterion:
         Label (``"J1"`` .. ``"J7"`` or a user name).
     terms : tuple of (str, float)
         ``(quantity, weight)`` with quantity in ``TRACKED_QUANTITIES`` or ``"emg_timing"``; the EMG weight
-        multiplies the automatic weight W = n / (2 n_mus).
+        multiplies the automatic weight W = n / (2 n_mus) (:class:`EmgWeightReading`).
     """
 
     name: str
@@ -197,16 +220,35 @@ def emg_arrays_from_groups(emg: dict, /):
 
 
 def n_tracking_points(criterion: Criterion, targets: TrackingTargets, /) -> int:
-    """Number n in W = n / (2 n_mus): tracked quantities with a positive weight times the grid size."""
+    """Tracked quantities with a positive weight times the grid size (all tracking points of the criterion)."""
     return int(np.count_nonzero(criterion.quantity_weights > 0)) * int(np.asarray(targets.crank_angle_deg).size)
 
 
-def emg_weight_w(criterion: Criterion, targets: TrackingTargets, /) -> float:
-    """Automatic EMG weight W = n / (2 n_mus) of NH98 (0 when no group has EMG timing)."""
+def emg_weight_n(criterion: Criterion, targets: TrackingTargets, /, *,
+                 reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING) -> int:
+    """The n of W = n / (2 n_mus) under ``reading``: the grid size (``time_steps``) or all tracking points."""
+    reading = EmgWeightReading(reading)
+    if reading is EmgWeightReading.TIME_STEPS:
+        return int(np.asarray(targets.crank_angle_deg).size)
+    return n_tracking_points(criterion, targets)
+
+
+def emg_weight_w(criterion: Criterion, targets: TrackingTargets, /, *,
+                 reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING) -> float:
+    """Automatic EMG weight W = n / (2 n_mus) of NH98 (0 when no group has EMG timing).
+
+    Parameters
+    ----------
+    criterion : Criterion
+    targets : TrackingTargets
+    reading : EmgWeightReading
+        What n is (module docstring): ``time_steps`` (default, W = 6.25 on 100 points with 8 EMG groups) or
+        ``all_points`` (W = 43.75 for J7).
+    """
     n_mus = int(np.count_nonzero(targets.emg_mask))
     if n_mus == 0:
         return 0.0
-    return n_tracking_points(criterion, targets) / (2.0 * n_mus)
+    return emg_weight_n(criterion, targets, reading=reading) / (2.0 * n_mus)
 
 
 def tracking_terms(tracked, targets: TrackingTargets, /) -> np.ndarray:
@@ -257,7 +299,8 @@ def emg_timing_term(X, targets: TrackingTargets, /) -> np.ndarray:
             + np.sum((d_off / targets.emg_offset_sd_deg[mask]) ** 2, axis=-1))
 
 
-def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTargets, /) -> np.ndarray:
+def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTargets, /, *,
+                       emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING) -> np.ndarray:
     """Criterion values of a batch of candidates.
 
     Parameters
@@ -268,6 +311,8 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
     X : ndarray, shape (m, 27)
         The candidates' full parameter vectors (for the EMG timing term).
     targets : TrackingTargets
+    emg_weight_reading : EmgWeightReading
+        What n is in W = n / (2 n_mus) (module docstring).
 
     Returns
     -------
@@ -276,7 +321,8 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
     """
     j = tracking_terms(tracked, targets) @ criterion.quantity_weights
     if criterion.emg_weight > 0:
-        j = j + criterion.emg_weight * emg_weight_w(criterion, targets) * emg_timing_term(X, targets)
+        w = emg_weight_w(criterion, targets, reading=emg_weight_reading)
+        j = j + criterion.emg_weight * w * emg_timing_term(X, targets)
     return j
 
 

@@ -33,7 +33,14 @@ import logging
 import numpy as np
 
 from cyclecli.conventions import EXCITATION_GROUPS
-from cyclecli.optimize.criteria import Criterion, TrackingTargets, evaluate_criterion, n_tracking_points
+from cyclecli.optimize.criteria import (
+    DEFAULT_EMG_WEIGHT_READING,
+    Criterion,
+    EmgWeightReading,
+    TrackingTargets,
+    evaluate_criterion,
+    n_tracking_points,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +66,9 @@ class ProblemSettings:
         Mean cadence below which a simulation counts as stalled.
     failure_penalty : float
         Objective value of a failed or stalled simulation.
+    emg_weight_reading : EmgWeightReading
+        What n is in the EMG weight W = n / (2 n_mus) of J7 (:mod:`cyclecli.optimize.criteria`): ``time_steps``
+        (default, NH98's formula: W = 6.25 on 100 points) or ``all_points`` (W = 43.75 for J7).
     """
 
     onset_bounds_deg: tuple[float, float] = (0.0, 360.0)
@@ -69,8 +79,10 @@ class ProblemSettings:
     cadence_penalty_weight: float = 10.0
     stall_cadence_rpm: float = 10.0
     failure_penalty: float = 1e12
+    emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING
 
     def __post_init__(self):
+        object.__setattr__(self, "emg_weight_reading", EmgWeightReading(self.emg_weight_reading))
         for name in ("onset_bounds_deg", "offset_bounds_deg", "magnitude_bounds"):
             if len(getattr(self, name)) != 2:
                 raise ValueError(f"{name} must be [lower, upper]")
@@ -192,7 +204,8 @@ class ExcitationProblem:
         j = np.full(m, np.nan)
         good = ~failed
         if good.any():
-            j[good] = evaluate_criterion(self.criterion, tracked[good], X[good], self.targets)
+            j[good] = evaluate_criterion(self.criterion, tracked[good], X[good], self.targets,
+                                        emg_weight_reading=s.emg_weight_reading)
         excess = np.maximum(np.abs(cadence - s.target_cadence_rpm) - s.cadence_band_rpm, 0.0)
         excess = np.where(failed, 0.0, excess)
         f = np.where(failed, s.failure_penalty,

@@ -146,7 +146,9 @@ def fingerprint(criterion: Criterion, targets: TrackingTargets, x0, /, *, anneal
     """
     a = dataclasses.asdict(anneal_settings)
     a.pop("maxevl")
+    # the EMG weight reading is also inside "problem"; on its own it is named first in a mismatch message
     return {"criterion": criterion.to_dict(), "anneal": a, "problem": dataclasses.asdict(problem_settings),
+            "emg_weight_reading": str(problem_settings.emg_weight_reading),
             "model_sha256": model_sha256,
             "free": [bool(v) for v in np.asarray(free)], "x0": [float(v) for v in np.asarray(x0)],
             "seed": int(seed),
