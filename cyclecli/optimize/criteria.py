@@ -26,7 +26,7 @@ steps" of one tracked curve. Two readings follow:
   grid size, W = 700 / 16 = 43.75 for J7: the timing weighs as much as all seven curves together. This was
   cyclecli's reading before; kept as an option to compare.
 
-The named criteriaThe named criteria (NH98 eqs. 5-12): J1 pedal forces Fx, Fy; J2 crank torque; J3 ankle, knee, hip moments;
+The named criteria (NH98 eqs. 5-12): J1 pedal forces Fx, Fy; J2 crank torque; J3 ankle, knee, hip moments;
 J4 crank torque and pedal angle; J5 = J2 + J3; J6 = J1 + J3 + J4; J7 = J6 + J_EMG. In J6 and J7 the crank torque
 enters once (its weight is 1, not 2), i.e. J6 tracks each of the seven quantities once.
 
