@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from cyclecli.cli.main import cli
@@ -30,6 +32,14 @@ def test_simulate_writes_history_and_last_revolution(tmp_path):
     assert revs[0] == "revolution,cadence_rpm,mean_power_W" and len(revs) == 3
     work = (out / "muscle_work.csv").read_text().splitlines()
     assert len(work) == 31
+    # energetics of the last revolution: recorded in energetics.json and the metadata, consistent with revolutions
+    doc = json.loads((out / "energetics.json").read_text())
+    e = doc["energetics"]
+    assert e["revolution"] == 2 and meta["energetics"] == e
+    assert e["crank_power_W"] == pytest.approx(float(revs[2].split(",")[2]), rel=1e-5)
+    assert abs(e["balance_residual_J"]) < 1e-3 * e["work_per_revolution_J"]
+    assert isinstance(e["steady_state"], bool) and "delta KE" in res.output
+    assert doc["bike_fit"]["source"] == "model" and doc["bike_fit"]["crank_length_m"] == pytest.approx(0.17)
 
 
 def test_bad_excitation_file_is_a_one_line_error(tmp_path):

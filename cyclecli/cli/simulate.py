@@ -22,6 +22,7 @@ def command(excitations_path, model_path, revolutions, integrator, out_dir):
     from cyclecli.cli._common import console, say_wrote
     from cyclecli.io.excitations import read_excitations
     from cyclecli.io.simulation import write_simulation
+    from cyclecli.model.energetics import revolution_energetics
     from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
     from cyclecli.model.simulate import simulate
 
@@ -34,8 +35,20 @@ def command(excitations_path, model_path, revolutions, integrator, out_dir):
         console.print(f"revolution {i}: cadence {c:6.1f} rpm, mean power {p:6.1f} W")
     colour = "green" if result.ok else "red"
     console.print(f"status [{colour}]{result.status}[/{colour}] in {result.wall_time_s:.2f} s")
+    energetics = None
+    if result.ok:
+        e = energetics = revolution_energetics(model, result)
+        steady = ("[green]steady state[/green]" if e.steady_state else
+                  f"[yellow]NOT at steady state[/yellow] (|delta KE| > {100 * e.steady_state_tolerance:g} % of "
+                  "the work per revolution)")
+        console.print(f"revolution {e.revolution}: crank power {e.crank_power_W:.1f} W, muscle power "
+                      f"{e.muscle_power_W:.1f} W (fibres {e.fiber_power_W:.1f} W), brake {e.brake_power_W:.1f} W, "
+                      f"delta KE {e.delta_kinetic_energy_J:+.2f} J = {100 * e.delta_kinetic_energy_fraction:+.2f} % "
+                      f"of the work per revolution: {steady}")
+    b = model.tables.bicycle
+    fit = {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": b.crank_length_m, "source": "model"}
     paths = write_simulation(result, out_dir, pattern=pattern, model_path=model_path or DEFAULT_MODEL_FILE,
-                             excitations_path=excitations_path)
+                             excitations_path=excitations_path, energetics=energetics, bike_fit=fit)
     say_wrote(*paths)
     if not result.ok:
         raise click.exceptions.Exit(1)

@@ -14,13 +14,20 @@ Output folder::
                               excitation_<m>, power_<m>_W
     muscle_work.csv           muscle,positive_work_J,negative_work_J over the last revolution
     revolutions.csv           revolution,cadence_rpm,mean_power_W
+    energetics.json           power and steady state of the last revolution
+                              (:func:`cyclecli.model.energetics.revolution_energetics`): mean cadence, crank power,
+                              summed musculotendon and fibre power, brake power, passive and gravity power, delta
+                              KE, steady_state flag, balance residual; plus the bike fit used
 
-Metadata of both tables: the excitations, the model file and its sha256, the status.
+Metadata of both tables: the excitations, the model file and its sha256, the status, the last revolution's
+energetics.
 """
 
 from __future__ import annotations
 
 import io
+import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +85,8 @@ def _muscle_names():
     return tuple(f"{n}_r" for n in MUSCLE_NAMES) + tuple(f"{n}_l" for n in MUSCLE_NAMES)
 
 
-def write_simulation(result, out_dir, /, *, pattern, model_path, excitations_path=None) -> list[Path]:
+def write_simulation(result, out_dir, /, *, pattern, model_path, excitations_path=None, energetics=None,
+                     bike_fit=None) -> list[Path]:
     """Write the outputs of one simulation into ``out_dir`` (created if needed); returns the paths written.
 
     Parameters
@@ -91,6 +99,10 @@ def write_simulation(result, out_dir, /, *, pattern, model_path, excitations_pat
         The model file used (its sha256 is recorded).
     excitations_path : path-like, optional
         The excitation file (its sha256 is recorded).
+    energetics : RevolutionEnergetics, optional
+        The last revolution's energetics, written to ``energetics.json`` and into the tables' metadata.
+    bike_fit : dict, optional
+        Hip position and crank length used (recorded beside the energetics).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,6 +114,12 @@ def write_simulation(result, out_dir, /, *, pattern, model_path, excitations_pat
                             "magnitude": list(pattern.magnitude)},
             "cadence_rpm_per_revolution": [float(v) for v in result.cadence_rpm_per_revolution],
             "mean_power_W_per_revolution": [float(v) for v in result.mean_power_W_per_revolution]}
+    record = None
+    if energetics is not None:
+        record = energetics.to_dict() if hasattr(energetics, "to_dict") else dict(energetics)
+        meta["energetics"] = record
+    if bike_fit is not None:
+        meta["bike_fit"] = dict(bike_fit)
     paths = []
     p = out / "state_history.parquet"
     write_table(history_frame(result), p, kind=HISTORY_KIND, schema_version=SCHEMA_VERSION, **meta)
@@ -123,7 +141,21 @@ def write_simulation(result, out_dir, /, *, pattern, model_path, excitations_pat
     p = out / "revolutions.csv"
     write_text_atomic(p, _csv(revs))
     paths.append(p)
+    if record is not None:
+        p = out / "energetics.json"
+        doc = {"energetics": record, "bike_fit": None if bike_fit is None else dict(bike_fit)}
+        write_text_atomic(p, json.dumps(_finite(doc), indent=2, allow_nan=False) + "\n")
+        paths.append(p)
     return paths
+
+
+def _finite(obj):
+    """JSON-safe copy (NaN/inf -> None)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _csv(df: pd.DataFrame) -> str:
