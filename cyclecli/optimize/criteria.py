@@ -319,7 +319,9 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
     ndarray, shape (m,)
         ``sum_q w_q J_q + w_EMG W J_EMG`` (see the module docstring).
     """
-    j = tracking_terms(tracked, targets) @ criterion.quantity_weights
+    # a row-wise sum, not a matrix product: BLAS may sum differently for different batch sizes, and a resumed
+    # or speculative run must see bit-identical values whatever the batch
+    j = np.sum(tracking_terms(tracked, targets) * criterion.quantity_weights, axis=-1)
     if criterion.emg_weight > 0:
         w = emg_weight_w(criterion, targets, reading=emg_weight_reading)
         j = j + criterion.emg_weight * w * emg_timing_term(X, targets)
