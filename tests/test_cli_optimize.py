@@ -14,15 +14,18 @@ import cyclecli.io.optimize_results as optres
 import cyclecli.optimize.parallel as parallel
 from cyclecli.cli.main import cli
 from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES
-from cyclecli.io.tables import read_table
+from cyclecli.io.tables import read_table, write_table
 from cyclecli.io.targets import EmgTargets, write_emg_targets, write_targets
 
 
 class ToySimulator:
     """Stands in for ModelBatchSimulator (same constructor), so the CLI runs without the muscle model."""
 
-    def __init__(self, model_path=None, *, revolutions=4, n_grid=100):
+    fits = []
+
+    def __init__(self, model_path=None, *, revolutions=4, n_grid=100, bike_fit=None):
         self.n_grid = n_grid
+        ToySimulator.fits.append(bike_fit)
 
     def __call__(self, X):
         return toy_simulate(X)
@@ -186,3 +189,38 @@ def test_sigint_writes_checkpoint_and_exits_130(tmp_path):
     saved = json.loads(ck.read_text())
     assert saved["final"] is None and saved["anneal_state"]["n_eval"] >= 1
     assert not (out / "result.json").exists()
+
+
+def test_the_model_rides_the_targets_bike_fit_and_records_it(tmp_path, toy):
+    from cyclecli.model.model import load_model
+
+    targets = write_twin_targets(tmp_path / "targets")
+    df, meta = read_table(targets / "targets.parquet", kind="targets")
+    fit = {"hip_x_m": -0.2215, "hip_y_m": 0.7026, "crank_length_m": 0.172}
+    meta = {k: v for k, v in meta.items() if k not in ("kind", "schema_version", "units", "cyclecli_version")}
+    write_table(df, targets / "targets.parquet", kind="targets", schema_version=1, bike_fit=fit, **meta)
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(CONFIG)
+    ToySimulator.fits.clear()
+    args = ["--targets", str(targets), "--criterion", "J6", "--maxevl", "20", "--workers", "1", "--config"]
+    assert run([*args, str(cfg), "--out", str(tmp_path / "a")]).exit_code == 0
+    assert ToySimulator.fits == [fit]  # the batch simulator got the subjects' fit
+    rec = json.loads((tmp_path / "a" / "result.json").read_text())["bike_fit"]
+    assert {k: rec[k] for k in fit} == fit and set(rec["sources"].values()) == {"targets"}
+    b = load_model().tables.bicycle
+    assert rec["model_file"] == {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": b.crank_length_m}
+    assert rec["hip_offset_from_model_file_m"] == pytest.approx(np.hypot(-0.2215 - b.hip_x_m, 0.7026 - b.hip_y_m))
+    assert rec["loop_check"]["closes"] and rec["loop_check"]["knee_flexion_deg"][0] > 0
+    # [bike_fit] source = "model" with an explicit crank length
+    cfg2 = tmp_path / "opt2.toml"
+    cfg2.write_text(CONFIG + '\n[bike_fit]\nsource = "model"\ncrank_length_m = 0.175\n')
+    assert run([*args, str(cfg2), "--out", str(tmp_path / "b")]).exit_code == 0
+    assert ToySimulator.fits[-1] == {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": 0.175}
+    rec = json.loads((tmp_path / "b" / "result.json").read_text())["bike_fit"]
+    assert rec["sources"] == {"hip_x_m": "model", "hip_y_m": "model", "crank_length_m": "config"}
+    # a fit the leg cannot reach is a one-line user error naming bike_fit
+    cfg3 = tmp_path / "opt3.toml"
+    cfg3.write_text(CONFIG + '\n[bike_fit]\nhip_y_m = 0.9\n')
+    r = CliRunner().invoke(cli, ["optimize", *args, str(cfg3), "--out", str(tmp_path / "c")])
+    assert r.exit_code == 2 and "bike_fit" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "c").exists()

@@ -166,6 +166,12 @@ def test_outputs_and_targets_reader(cohort):
     assert np.all(tg.sd > 0)
     assert tg.emg.groups == ("GMAX", "SOL", "TA") and np.isnan(tg.emg.onset_sd_deg[1])
     assert read_targets(out / "targets.parquet").mean.tobytes() == tg.mean.tobytes()
+    # the bike fit: every synthetic rider sits with the hip at HIP from a crank centre at the origin (no
+    # crank-spindle marker in these trials: the centre comes from the pedal spindle and the crank angle)
+    fit = tg.bike_fit
+    assert fit["hip_x_m"] == pytest.approx(HIP[0], abs=1e-9) and fit["hip_y_m"] == pytest.approx(HIP[1], abs=1e-9)
+    assert fit["crank_length_m"] == CRANK and sorted(fit["subjects"]) == ["S01", "S02", "S03"]
+    assert fit["subjects"]["S02"]["crank_centre_from"] == "pedal spindle and crank angle"
     # S02: 2 trials, one cycle rejected
     acc, total = run.cycles["S02"]
     assert total == acc + 1 and acc >= 8

@@ -5,7 +5,9 @@ Output folder (docs/design.md section 5)::
     excitations.toml     optimal excitations in the `simulate` format
     tracking.parquet     kind tracking_result: quantity, crank_angle_deg, simulated, target_mean, target_sd
     rms_errors.csv       quantity,rms,unit; rows as Table 2 of NH98 and their total
-    result.json          criterion, J, status, n_eval, wall time, seed, configuration, versions (written last)
+    result.json          criterion, J, status, n_eval, wall time, seed, configuration, versions, bike_fit (hip
+                         position, crank length, their sources and the loop check), energetics of the 4th
+                         revolution (cyclecli.model.energetics) (written last)
     simulation.parquet   kind simulation_result: the last revolution, muscle rows (muscle, group, crank_angle_deg,
                          time_s, force_N, power_W, activation, ...) of the optimal solution
     checkpoint.json      the annealer's state (resume with --resume)
@@ -20,6 +22,10 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     backend = "threads"         # "threads" (numba prange of simulate_batch) or "processes"
     [anneal]                    # AnnealSettings: t0, rt, ns, nt, c, eps, neps, maxevl, step0_angle_deg,
                                 # step0_magnitude
+    [bike_fit]                  # where the model sits on the bicycle (docs/model.md)
+    source = "targets"          # "targets" (subjects' mean hip joint centre re crank spindle and crank length,
+                                # recorded by inverse-dynamics) or "model" (the model file's [bicycle])
+    hip_x_m, hip_y_m, crank_length_m   # optional explicit values overriding the source
     [problem]                   # ProblemSettings: onset_bounds_deg, offset_bounds_deg, magnitude_bounds,
                                 # target_cadence_rpm, cadence_band_rpm, cadence_penalty_weight,
                                 # stall_cadence_rpm, failure_penalty,
@@ -52,6 +58,7 @@ from cyclecli.conventions import EXCITATION_GROUPS, QUANTITY_UNITS, TRACKED_QUAN
 from cyclecli.errors import UserInputError
 from cyclecli.io.atomic import file_sha256, write_text_atomic
 from cyclecli.io.tables import write_table
+from cyclecli.model.bikefit import BikeFitSource
 from cyclecli.optimize.criteria import (
     EMG_TIMING,
     NAMED_CRITERIA,
@@ -82,6 +89,24 @@ INITIAL_MAGNITUDE = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
+class BikeFitConfig:
+    """``[bike_fit]`` of the optimize configuration (:func:`cyclecli.model.bikefit.resolve_bike_fit`)."""
+
+    source: BikeFitSource = BikeFitSource.TARGETS
+    hip_x_m: float | None = None
+    hip_y_m: float | None = None
+    crank_length_m: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class BestSimulation:
+    """What the default ``simulate_best`` of :func:`run_optimize` returns: the muscle table and the energetics."""
+
+    table: pd.DataFrame
+    energetics: dict | None
+
+
+@dataclasses.dataclass(frozen=True)
 class OptimizeConfig:
     """The ``--config`` file of ``cyclecli optimize`` (see the module docstring)."""
 
@@ -93,6 +118,7 @@ class OptimizeConfig:
     backend: Literal["threads", "processes"] = "threads"
     anneal: AnnealSettings = AnnealSettings()
     problem: ProblemSettings = ProblemSettings()
+    bike_fit: BikeFitConfig = BikeFitConfig()
 
 
 def load_optimize_config(path=None, /) -> OptimizeConfig:
@@ -202,7 +228,8 @@ def versions() -> dict:
 
 def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion: Criterion,
                            targets: TrackingTargets, tracked, simulation: pd.DataFrame | None,
-                           configuration: dict, provenance: dict) -> list[Path]:
+                           configuration: dict, provenance: dict, bike_fit: dict | None = None,
+                           energetics: dict | None = None) -> list[Path]:
     """Write the output folder (all but ``checkpoint.json``); every file atomically, ``result.json`` last.
 
     Parameters
@@ -219,6 +246,10 @@ def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion:
         Everything needed to reproduce the run (criterion, settings, seed, workers...).
     provenance : dict
         Input files -> sha256.
+    bike_fit : dict, optional
+        Hip position and crank length used, their sources and the loop check (``result.json`` ``bike_fit``).
+    energetics : dict, optional
+        :meth:`~cyclecli.model.energetics.RevolutionEnergetics.to_dict` of the optimum's 4th revolution.
     """
     from cyclecli.io.excitations import write_excitations
     from cyclecli.model.excitation import ExcitationPattern
@@ -249,7 +280,8 @@ def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion:
         "n_wasted_speculative": result.n_wasted, "n_temperatures": result.n_temperatures,
         "n_failed": result.n_failed, "n_out_of_band": result.n_out_of_band,
         "wall_time_s": result.wall_time_s, "seed": result.seed, "resumed": result.resumed,
-        "rms": rms, "configuration": configuration, "provenance": provenance, "versions": versions(),
+        "rms": rms, "bike_fit": bike_fit, "energetics": energetics, "configuration": configuration,
+        "provenance": provenance, "versions": versions(),
         "written_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     paths.append(write_text_atomic(out / "result.json", json.dumps(_clean(record), indent=2, allow_nan=False)
@@ -317,7 +349,9 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
         ``simulator(X) -> batch result`` used instead of the model (tests, twin experiments with other models);
         default: :class:`~cyclecli.optimize.parallel.ModelBatchSimulator` over ``workers`` processes.
     simulate_best : callable, optional
-        ``simulate_best(x) -> DataFrame`` of the last-revolution muscle table; default: the model's ``simulate``.
+        ``simulate_best(x) -> DataFrame`` of the last-revolution muscle table (or a :class:`BestSimulation` with
+        the energetics too); default: the model's ``simulate`` and
+        :func:`~cyclecli.model.energetics.revolution_energetics`.
     emg_weight_reading : {"time_steps", "all_points"}, optional
         Overrides ``[problem] emg_weight_reading`` (what n is in the J7 weight W = n / (2 n_mus)).
 
@@ -374,6 +408,11 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     workers = default_workers() if workers is None else int(workers)
     if workers < 1:
         raise UserInputError("expected at least 1 worker", key="workers")
+    model_path = config.model or None
+    if model_path is not None and config_path is not None and not Path(model_path).is_absolute():
+        model_path = str(Path(config_path).parent / model_path)
+    # the fit is resolved and checked before anything is written
+    fit, fit_record = _bike_fit(model_path, config, raw_targets, config_path)
     batch_size = config.batch_size or workers
     out = Path(out_dir)
     ck = resume_checkpoint_path(out)
@@ -382,18 +421,16 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     if not resume and ck.exists():
         logger.warning("%s exists and is overwritten (use --resume to continue that run)", ck)
     out.mkdir(parents=True, exist_ok=True)
-    model_path = config.model or None
-    if model_path is not None and config_path is not None and not Path(model_path).is_absolute():
-        model_path = str(Path(config_path).parent / model_path)
+    fit_kw = {} if fit is None else {"bike_fit": fit}
     evaluator = (ParallelBatchEvaluator(ModelBatchSimulator(model_path, revolutions=config.revolutions,
-                                                            n_grid=n_grid), workers=workers,
+                                                            n_grid=n_grid, **fit_kw), workers=workers,
                                          backend=config.backend)
                  if simulator is None else None)
     try:
         result = optimize(targets, crit, simulate_batch=evaluator if simulator is None else simulator, x0=x0,
                           anneal_settings=anneal_settings, problem_settings=config.problem, seed=seed,
                           batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
-                          model_sha256=model_digest(model_path) if simulator is None else None)
+                          model_sha256=model_digest(model_path, bike_fit=fit) if simulator is None else None)
     except CheckpointMismatch as exc:
         raise UserInputError(str(exc), path=ck, key=exc.key) from None
     except ValueError as exc:
@@ -406,7 +443,12 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     if simulate_best is None and simulator is None:
         # the model object the optimisation used (loaded once), not a re-read of a file that may have changed
         simulate_best = _model_simulation_table(evaluator.func, revolutions=config.revolutions, n_grid=n_grid)
-    simulation = simulate_best(result.x) if simulate_best is not None else None
+    best = simulate_best(result.x) if simulate_best is not None else None
+    simulation, energetics = (best.table, best.energetics) if isinstance(best, BestSimulation) else (best, None)
+    if energetics is not None and not energetics["steady_state"]:
+        logger.warning("the 4th revolution of the optimum is not at steady state: delta KE %.2f J = %.1f %% of the "
+                       "work per revolution (tolerance %g %%)", energetics["delta_kinetic_energy_J"],
+                       100 * energetics["delta_kinetic_energy_fraction"], 100 * energetics["steady_state_tolerance"])
     configuration = configuration_record(dataclasses.replace(config, anneal=anneal_settings),
                                          criterion=crit.to_dict(), seed=int(seed), workers=workers,
                                          batch_size=batch_size, targets=str(raw_targets.path),
@@ -414,12 +456,60 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     provenance = input_provenance(raw_targets.path, Path(raw_targets.path).parent / "emg_targets.parquet",
                                   config_path, init_path, model_path)
     paths = write_optimize_results(out, result=result, criterion=crit, targets=targets, tracked=result.tracked,
-                                   simulation=simulation, configuration=configuration, provenance=provenance)
+                                   simulation=simulation, configuration=configuration, provenance=provenance,
+                                   bike_fit=fit_record, energetics=energetics)
     return result, [*paths, ck]
 
 
-def model_digest(model_path=None, /) -> str:
-    """SHA-256 over the bytes of the model file (None: the shipped one) and of the muscle file it names.
+def _bike_fit(model_path, config: OptimizeConfig, raw_targets, config_path, /):
+    """The fit of this run (a dict for ``with_bike_fit``, None for the model file's own) and its ``result.json``
+    record with the loop check.
+
+    Raises
+    ------
+    UserInputError
+        When the model's leg cannot reach the pedal, or its loop cannot be closed over the targets' crank cycle
+        with their mean pedal angle, at that fit.
+    """
+    from cyclecli.model.bikefit import loop_check, resolve_bike_fit
+    from cyclecli.model.model import load_model
+
+    b = config.bike_fit
+    model = load_model(model_path)
+    fit = resolve_bike_fit(model, source=b.source, targets_fit=raw_targets.bike_fit, hip_x_m=b.hip_x_m,
+                           hip_y_m=b.hip_y_m, crank_length_m=b.crank_length_m)
+    try:
+        fitted = model.with_bike_fit(hip_x_m=fit.hip_x_m, hip_y_m=fit.hip_y_m, crank_length_m=fit.crank_length_m)
+    except UserInputError as exc:
+        raise UserInputError(f"the model cannot ride the bike fit {fit.to_dict()}: {exc.detail}",
+                             path=config_path or raw_targets.path, key="bike_fit") from None
+    check = loop_check(fitted, raw_targets.crank_angle_deg, raw_targets.curve("pedal_angle")[0])
+    if not check.closes:
+        raise UserInputError(f"the model's leg loop does not close at the bike fit {fit.to_dict()} with the "
+                             f"targets' mean pedal angle (residual {check.max_residual_m:.2e} m)",
+                             path=config_path or raw_targets.path, key="bike_fit")
+    if not check.within_joint_stops:
+        logger.warning("at the bike fit the joint angles reach the passive joint stops: knee %.0f..%.0f deg, ankle "
+                       "%.0f..%.0f deg", *check.knee_flexion_deg, *check.ankle_dorsiflexion_deg)
+    model_fit = {"hip_x_m": model.tables.bicycle.hip_x_m, "hip_y_m": model.tables.bicycle.hip_y_m,
+                 "crank_length_m": model.tables.bicycle.crank_length_m}
+    logger.info("bike fit: hip (%.4f, %.4f) m from the crank centre, crank %.4f m (%s); model file: hip (%.4f, "
+                "%.4f) m, crank %.4f m; knee %.0f..%.0f deg, hip %.0f..%.0f deg, ankle %.0f..%.0f deg",
+                fit.hip_x_m, fit.hip_y_m, fit.crank_length_m, ", ".join(f"{k} {v}" for k, v in fit.sources.items()),
+                model_fit["hip_x_m"], model_fit["hip_y_m"], model_fit["crank_length_m"], *check.knee_flexion_deg,
+                *check.hip_flexion_deg, *check.ankle_dorsiflexion_deg)
+    record = {**fit.to_dict(), "model_file": model_fit,
+              "hip_offset_from_model_file_m": math.hypot(fit.hip_x_m - model_fit["hip_x_m"],
+                                                          fit.hip_y_m - model_fit["hip_y_m"]),
+              "loop_check": check.to_dict()}
+    values = {"hip_x_m": fit.hip_x_m, "hip_y_m": fit.hip_y_m, "crank_length_m": fit.crank_length_m}
+    # None when the run rides the model file's own fit (the model and its digest are then the file's)
+    return (None if values == model_fit else values), record
+
+
+def model_digest(model_path=None, /, *, bike_fit: dict | None = None) -> str:
+    """SHA-256 over the bytes of the model file (None: the shipped one), of the muscle file it names and of the
+    bike fit that overrides the file's (so that a resume at another fit is refused).
 
     A missing or unreadable file gives the digest of what could be read; loading the model reports the error.
     """
@@ -434,6 +524,8 @@ def model_digest(model_path=None, /) -> str:
             h.update(p.read_bytes())
         except OSError:
             h.update(str(p).encode())
+    if bike_fit is not None:
+        h.update(json.dumps({k: float(v) for k, v in sorted(bike_fit.items())}).encode())
     return h.hexdigest()
 
 
@@ -448,11 +540,13 @@ def _model_simulation_table(batch_simulator, /, *, revolutions: int, n_grid: int
         return None
 
     def run(x):
+        from cyclecli.model.energetics import revolution_energetics
         from cyclecli.model.excitation import ExcitationPattern
 
         sim = simulate(batch_simulator.model, ExcitationPattern.from_vector(x), revolutions=revolutions,
                        n_grid=n_grid)
-        return simulation_table(sim.last_revolution)
+        energetics = revolution_energetics(batch_simulator.model, sim).to_dict() if sim.ok else None
+        return BestSimulation(simulation_table(sim.last_revolution), energetics)
 
     return run
 

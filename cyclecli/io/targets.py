@@ -125,6 +125,10 @@ class Targets:
         From ``emg_targets.parquet`` beside the targets, None when absent.
     path : Path
         The targets file read.
+    bike_fit : dict or None
+        The subjects' bike fit (metadata ``bike_fit`` written by ``inverse-dynamics``: mean hip joint centre
+        relative to the crank spindle ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` and per subject); None in
+        targets written before it was recorded.
     """
 
     quantities: tuple
@@ -137,6 +141,7 @@ class Targets:
     subjects: tuple
     emg: EmgTargets | None
     path: Path
+    bike_fit: dict | None = None
 
     def curve(self, quantity: str, /) -> tuple[np.ndarray, np.ndarray]:
         """``(mean, sd)`` arrays (n_grid,) of one quantity."""
@@ -341,7 +346,8 @@ def read_targets(dir_or_file, /) -> Targets:
     emg = read_emg_targets(emg_path) if emg_path.exists() else None
     return Targets(quantities=TRACKED_QUANTITIES, crank_angle_deg=grid, mean=np.vstack(means), sd=np.vstack(sds),
                    n_subjects=int(df["n_subjects"].iloc[0]), units=units, sd_floor=floors,
-                   subjects=tuple(meta.get("subjects", ())), emg=emg, path=path)
+                   subjects=tuple(meta.get("subjects", ())), emg=emg, path=path,
+                   bike_fit=meta.get("bike_fit") if isinstance(meta.get("bike_fit"), dict) else None)
 
 
 def write_subject_means(df: pd.DataFrame, path, /, **metadata) -> Path:
@@ -686,10 +692,11 @@ def run_inverse_dynamics(inputs, /, *, out_dir, emg_timing=None, sd_floor=None, 
                                          f"{getattr(ts_list[0], key)} in {ts_list[0].timeseries_path}",
                                          path=t.timeseries_path, key=f"subject.{key}")
 
-    lengths, id_tables, subject_curves, cycles_count = {}, {}, {}, {}
+    lengths, id_tables, subject_curves, cycles_count, fits = {}, {}, {}, {}, {}
     for sid, ts_list in by_subject.items():
         pos = {k: np.concatenate([_points(t.timeseries[t.timeseries["cycle_index"] >= 0])[k]["pos"] for t in ts_list])
                for k in POINT_COLUMNS}
+        fits[sid] = _subject_bike_fit(ts_list)
         try:
             lengths[sid] = mean_segment_lengths(pos)
         except ValueError as exc:
@@ -769,12 +776,49 @@ def run_inverse_dynamics(inputs, /, *, out_dir, emg_timing=None, sd_floor=None, 
     written.append(write_targets(grid, t_mean, t_sd, n_subjects=gt.n_subjects, path=out_dir / TARGETS_FILE,
                                  sd_floor=floors_disk, subjects=subjects, provenance=provenance,
                                  parameters=parameters, n_floored=gt.n_floored,
-                                 cycles={s: {"accepted": a, "total": n} for s, (a, n) in cycles_count.items()}))
+                                 cycles={s: {"accepted": a, "total": n} for s, (a, n) in cycles_count.items()},
+                                 bike_fit=_group_bike_fit(fits)))
     written.append(write_emg_targets(emg, out_dir / EMG_TARGETS_FILE, provenance={
         str(emg_path): file_sha256(emg_path), "cyclecli_version": __version__}))
     return InverseDynamicsRun(outputs=tuple(written), crank_angle_deg=grid, target_mean=t_mean, target_sd=t_sd,
                               n_subjects=gt.n_subjects, cycles=cycles_count, segment_lengths_m=lengths,
                               n_floored=gt.n_floored, sd_floor=floors_disk)
+
+
+BIKE_FIT_METHOD = ("hip joint centre minus crank centre, mean over the frames inside whole crank cycles of all the "
+                   "subject's trials; crank centre = crank-spindle marker, or (without one) pedal spindle - r (sin "
+                   "theta, cos theta) from the crank angle; crank length from the subject metadata")
+"""How the bike fit in the targets' metadata is obtained (recorded beside it)."""
+
+
+def _subject_bike_fit(ts_list) -> dict:
+    """One subject's mean hip joint centre relative to the crank centre (m) and crank length."""
+    from cyclecli.conventions import pedal_spindle_position
+
+    rel, centre_from = [], set()
+    for t in ts_list:
+        ts = t.timeseries[t.timeseries["cycle_index"] >= 0]
+        hip = ts[["hip_joint_centre_x_m", "hip_joint_centre_y_m"]].to_numpy(float)
+        if {"crank_spindle_x_m", "crank_spindle_y_m"} <= set(ts.columns):
+            centre = ts[["crank_spindle_x_m", "crank_spindle_y_m"]].to_numpy(float)
+            centre_from.add("crank_spindle marker")
+        else:
+            centre = ts[["pedal_spindle_x_m", "pedal_spindle_y_m"]].to_numpy(float) - pedal_spindle_position(
+                ts["crank_angle_rad"].to_numpy(float), crank_length_m=t.crank_length_m)
+            centre_from.add("pedal spindle and crank angle")
+        rel.append(hip - centre)
+    rel = np.concatenate(rel)
+    return {"hip_x_m": float(np.mean(rel[:, 0])), "hip_y_m": float(np.mean(rel[:, 1])),
+            "crank_length_m": float(ts_list[0].crank_length_m), "crank_centre_from": ", ".join(sorted(centre_from))}
+
+
+def _group_bike_fit(fits: dict) -> dict:
+    """The subjects' mean fit (what the model rides by default) and each subject's."""
+    keys = ("hip_x_m", "hip_y_m", "crank_length_m")
+    mean = {k: float(np.mean([f[k] for f in fits.values()])) for k in keys}
+    sd = {f"{k[:-2]}_sd_m": float(np.std([f[k] for f in fits.values()], ddof=1)) if len(fits) > 1 else 0.0
+          for k in keys}
+    return {**mean, **sd, "subjects": {s: fits[s] for s in sorted(fits)}, "method": BIKE_FIT_METHOD}
 
 
 def _accepted_flags(t: ProcessedTrial, table) -> np.ndarray:

@@ -266,6 +266,19 @@ class BicycleRiderModel:
         f = self.tables.friction
         return np.array([f.hip_damping_Nms_per_rad, f.knee_damping_Nms_per_rad, f.ankle_damping_Nms_per_rad])
 
+    def with_bike_fit(self, *, hip_x_m: float | None = None, hip_y_m: float | None = None,
+                      crank_length_m: float | None = None) -> "BicycleRiderModel":
+        """A copy riding another bicycle fit: hip joint centre relative to the crank centre and crank length.
+
+        None keeps the model file's value. The copy is validated like a loaded model (the leg must reach the
+        pedal at bottom dead centre); the crank inertia follows the crank length (pedal masses at the spindles).
+        See :mod:`cyclecli.model.bikefit` and docs/model.md.
+        """
+        b = self.tables.bicycle
+        changes = {k: float(v) for k, v in (("hip_x_m", hip_x_m), ("hip_y_m", hip_y_m),
+                                            ("crank_length_m", crank_length_m)) if v is not None}
+        return self.replace(bicycle=dataclasses.replace(b, **changes))
+
     def replace(self, **changes) -> "BicycleRiderModel":
         """A copy with some tables replaced, e.g. ``model.replace(friction=FrictionTable(0, 0, 0))``."""
         return build_model(dataclasses.replace(self.tables, **changes), source=self.source,

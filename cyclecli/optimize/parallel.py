@@ -94,16 +94,20 @@ class ModelBatchSimulator:
         Simulated revolutions per candidate (NH98: 4; criteria use the last).
     n_grid : int
         Crank-angle samples of the last revolution (the targets' grid).
+    bike_fit : dict, optional
+        ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` overriding the model file's (``BicycleRiderModel.with_bike_fit``).
     """
 
-    def __init__(self, model_path=None, *, revolutions: int = 4, n_grid: int = 100):
+    def __init__(self, model_path=None, *, revolutions: int = 4, n_grid: int = 100, bike_fit: dict | None = None):
         self.model_path = None if model_path is None else str(model_path)
         self.revolutions = int(revolutions)
         self.n_grid = int(n_grid)
+        self.bike_fit = None if bike_fit is None else {k: float(v) for k, v in bike_fit.items()}
         self._model = None
 
     def __getstate__(self):
-        return {"model_path": self.model_path, "revolutions": self.revolutions, "n_grid": self.n_grid}
+        return {"model_path": self.model_path, "revolutions": self.revolutions, "n_grid": self.n_grid,
+                "bike_fit": self.bike_fit}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -118,7 +122,8 @@ class ModelBatchSimulator:
             except ImportError:  # the package root does not re-export it yet
                 from cyclecli.model.model import load_model
 
-            self._model = load_model(self.model_path)
+            model = load_model(self.model_path)
+            self._model = model.with_bike_fit(**self.bike_fit) if self.bike_fit else model
         return self._model
 
     def __call__(self, X, /):
