@@ -10,6 +10,7 @@ import pytest
 from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES
 from cyclecli.optimize.criteria import (
     NAMED_CRITERIA,
+    RMS_ROWS,
     Criterion,
     EmgWeightReading,
     TrackingTargets,
@@ -19,6 +20,7 @@ from cyclecli.optimize.criteria import (
     emg_weight_w,
     evaluate_criterion,
     rms_errors,
+    rms_table,
     tracking_terms,
 )
 from cyclecli.optimize.problem import ExcitationProblem, ProblemSettings, to_model_vector
@@ -110,7 +112,7 @@ def test_emg_timing_is_circular_and_uses_hams_for_bfsh():
     assert emg_timing_term(x3, t)[0] == 0.0
 
 
-def test_rms_errors_in_units_and_total():
+def test_rms_errors_in_units_and_per_unit_subtotals():
     t = make_targets()
     offsets = np.array([3.0, -4.0, 2.0, 1.5, 10.0, 20.0, 30.0])
     tracked = t.mean + offsets[:, None]
@@ -119,11 +121,36 @@ def test_rms_errors_in_units_and_total():
     x[9:18] = np.nan_to_num(t.emg_offset_deg)
     r = rms_errors(tracked, x, t)
     assert list(r) == ["pedal_angle", "pedal_force_x", "pedal_force_y", "crank_torque", "hip_moment",
-                       "knee_moment", "ankle_moment", "emg_timing", "total"]
+                       "knee_moment", "ankle_moment", "emg_timing", "total_deg", "total_N", "total_N_m"]
     for k, q in enumerate(TRACKED_QUANTITIES):
         assert r[q] == pytest.approx(abs(offsets[k]))
     assert r["emg_timing"] == pytest.approx(np.sqrt(100 / 2))  # 8 residuals of 10 deg and 8 of 0
-    assert r["total"] == pytest.approx(sum(abs(offsets)) + np.sqrt(50))
+    g = {q: abs(offsets[k]) for k, q in enumerate(TRACKED_QUANTITIES)}
+    assert r["total_deg"] == pytest.approx(g["pedal_angle"] + np.sqrt(50))
+    assert r["total_N"] == pytest.approx(g["pedal_force_x"] + g["pedal_force_y"])
+    assert r["total_N_m"] == pytest.approx(g["crank_torque"] + g["hip_moment"] + g["knee_moment"]
+                                           + g["ankle_moment"])
+    assert "total" not in r
+
+
+def test_normalised_rms_forms_are_the_criterion_terms_and_percentages_of_the_range():
+    t = make_targets()
+    rng = np.random.default_rng(5)
+    tracked = t.mean + rng.normal(size=(7, N_GRID)) * t.sd
+    x = np.concatenate([rng.uniform(0, 360, 18), rng.uniform(0, 1, 9)])
+    tab = rms_table(tracked, x, t)
+    phys, pct, sdu = tab["physical"], tab["pct_of_range"], tab["sd_units"]
+    terms = tracking_terms(tracked[None], t)[0]
+    for k, q in enumerate(TRACKED_QUANTITIES):
+        # second route: the SD form squared times n is the criterion's term J_q (NH98 eq. 4)
+        assert sdu[q] ** 2 * N_GRID == pytest.approx(terms[k], rel=1e-12)
+        assert pct[q] == pytest.approx(100 * phys[q] / (t.mean[k].max() - t.mean[k].min()), rel=1e-12)
+    n_mus = int(t.emg_mask.sum())
+    assert sdu["emg_timing"] ** 2 * 2 * n_mus == pytest.approx(emg_timing_term(x, t)[0], rel=1e-12)
+    assert pct["emg_timing"] == pytest.approx(100 * phys["emg_timing"] / 360)
+    for form in (pct, sdu):
+        assert form["total"] == pytest.approx(sum(form[q] for q in RMS_ROWS))
+    assert "total" not in phys
 
 
 def test_user_criterion_from_mapping_and_errors():

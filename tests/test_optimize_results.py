@@ -58,13 +58,17 @@ def test_simulation_table_layout():
 
 
 def test_rms_csv_rows():
-    rms = {q: 1.0 for q in ("pedal_angle", "pedal_force_x", "pedal_force_y", "crank_torque", "hip_moment",
-                            "knee_moment", "ankle_moment", "emg_timing")}
-    rms["emg_timing"] = float("nan")
-    rms["total"] = 7.0
-    lines = rms_csv(rms).splitlines()
-    assert lines[0] == "quantity,rms,unit" and lines[1].startswith("pedal_angle,1.0,deg")
-    assert lines[8] == "emg_timing,nan,deg" and lines[9].startswith("total,7.0,")
+    rows = ("pedal_angle", "pedal_force_x", "pedal_force_y", "crank_torque", "hip_moment", "knee_moment",
+            "ankle_moment", "emg_timing")
+    phys = {q: 1.0 for q in rows}
+    phys["emg_timing"] = float("nan")
+    pct = {**{q: 2.0 for q in rows}, "total": 16.0}
+    sdu = {**{q: 0.5 for q in rows}, "total": 4.0}
+    lines = rms_csv({"physical": phys, "pct_of_range": pct, "sd_units": sdu}).splitlines()
+    assert lines[0] == "quantity,rms,unit,rms_pct_of_range,rms_sd_units"
+    assert lines[1] == "pedal_angle,1.0,deg,2.0,0.5"
+    assert lines[8] == "emg_timing,nan,deg,2.0,0.5"
+    assert lines[9] == "total,nan,,16.0,4.0"  # no physical total across units
 
 
 def test_criterion_files(tmp_path):

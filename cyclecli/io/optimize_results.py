@@ -4,7 +4,8 @@ Output folder (docs/design.md section 5)::
 
     excitations.toml     optimal excitations in the `simulate` format
     tracking.parquet     kind tracking_result: quantity, crank_angle_deg, simulated, target_mean, target_sd
-    rms_errors.csv       quantity,rms,unit; rows as Table 2 of NH98 and their total
+    rms_errors.csv       quantity,rms,unit,rms_pct_of_range,rms_sd_units; rows as Table 2 of NH98, then the
+                         total of the normalised forms (no physical total across units)
     result.json          criterion, J, status, n_eval, wall time, seed, configuration, versions, bike_fit (hip
                          position, crank length, their sources and the loop check), energetics of the 4th
                          revolution (cyclecli.model.energetics) (written last)
@@ -68,7 +69,7 @@ from cyclecli.optimize.criteria import (
     TrackingTargets,
     criterion_from_mapping,
     emg_arrays_from_groups,
-    rms_errors,
+    rms_table,
 )
 from cyclecli.optimize.problem import ProblemSettings, parameter_names
 from cyclecli.optimize.run import AnnealSettings, OptimizationResult
@@ -207,13 +208,29 @@ def tracking_frame(tracked, targets: TrackingTargets, /) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True)
 
 
-def rms_csv(rms: dict, /) -> str:
-    """``rms_errors.csv`` text: ``quantity,rms,unit`` in Table 2 order, then the total."""
-    units = {**QUANTITY_UNITS, EMG_TIMING: "deg", "total": "mixed (sum of rows)"}
-    lines = ["quantity,rms,unit"]
-    for q in (*RMS_ROWS, "total"):
-        v = rms[q]
-        lines.append(f"{q},{'nan' if not math.isfinite(v) else repr(float(v))},{units[q]}")
+def rms_csv(table: dict, /) -> str:
+    """``rms_errors.csv`` text: ``quantity,rms,unit,rms_pct_of_range,rms_sd_units`` in Table 2 order, then
+    ``total``.
+
+    ``table`` is :func:`~cyclecli.optimize.criteria.rms_table` (or just its physical rows). ``rms`` is in the
+    row's unit; ``rms_pct_of_range`` in percent of the subjects' mean-curve range (EMG timing: of 360 deg);
+    ``rms_sd_units`` in inter-subject SDs. The ``total`` row sums the normalised forms; its ``rms`` is ``nan``:
+    the physical rows have different units and are not summed (per-unit sub-totals are in ``result.json``).
+    """
+    if "physical" not in table:  # physical rows only
+        table = {"physical": table}
+    phys = table["physical"]
+    pct = table.get("pct_of_range", {})
+    sdu = table.get("sd_units", {})
+    units = {**QUANTITY_UNITS, EMG_TIMING: "deg", "total": ""}
+
+    def fmt(v):
+        return "nan" if v is None or not math.isfinite(v) else repr(float(v))
+
+    lines = ["quantity,rms,unit,rms_pct_of_range,rms_sd_units"]
+    for q in RMS_ROWS:
+        lines.append(f"{q},{fmt(phys.get(q))},{units[q]},{fmt(pct.get(q))},{fmt(sdu.get(q))}")
+    lines.append(f"total,nan,,{fmt(pct.get('total'))},{fmt(sdu.get('total'))}")
     return "\n".join(lines) + "\n"
 
 
@@ -267,8 +284,9 @@ def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion:
                                                       "target_sd": "see units column"},
                 criterion=criterion.name, provenance=provenance)
     paths.append(out / "tracking.parquet")
-    rms = rms_errors(tracked, result.x, targets)
-    paths.append(write_text_atomic(out / "rms_errors.csv", rms_csv(rms)))
+    rms_all = rms_table(tracked, result.x, targets)
+    rms = rms_all["physical"]
+    paths.append(write_text_atomic(out / "rms_errors.csv", rms_csv(rms_all)))
     if simulation is not None:
         write_table(simulation, out / "simulation.parquet", kind=SIMULATION_KIND, schema_version=SCHEMA_VERSION,
                     criterion=criterion.name, provenance=provenance)
@@ -280,7 +298,8 @@ def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion:
         "n_wasted_speculative": result.n_wasted, "n_temperatures": result.n_temperatures,
         "n_failed": result.n_failed, "n_out_of_band": result.n_out_of_band,
         "wall_time_s": result.wall_time_s, "seed": result.seed, "resumed": result.resumed,
-        "rms": rms, "bike_fit": bike_fit, "energetics": energetics, "configuration": configuration,
+        "rms": rms, "rms_normalised": {k: v for k, v in rms_all.items() if k != "physical"},
+        "bike_fit": bike_fit, "energetics": energetics, "configuration": configuration,
         "provenance": provenance, "versions": versions(),
         "written_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

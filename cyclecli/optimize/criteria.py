@@ -330,11 +330,81 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
 
 RMS_ROWS = ("pedal_angle", "pedal_force_x", "pedal_force_y", "crank_torque", "hip_moment", "knee_moment",
             "ankle_moment", EMG_TIMING)
-"""Rows of the RMS error table, in the order of Table 2 of NH98 (the total follows)."""
+"""Rows of the RMS error table, in the order of Table 2 of NH98 (the totals follow)."""
 
 
-def rms_errors(tracked, x, targets: TrackingTargets, /) -> dict:
-    """RMS errors of one solution, each in its unit, and their total (Table 2 of NH98).
+class RmsForm(enum.StrEnum):
+    """Forms of a Table 2 RMS error (docs/report.md).
+
+    PHYSICAL: in the row's unit (deg, N, N m; EMG timing deg). PCT_OF_RANGE: percent of the peak-to-peak range
+    of the subjects' mean curve (EMG timing: percent of 360 deg, one crank cycle). SD_UNITS: RMS of
+    (simulated - mean) / SD over the grid, in units of the inter-subject SD (EMG timing: RMS of the onset and
+    offset residuals each divided by its SD; the square of this row times 2 n_mus is the unweighted J_EMG).
+    """
+
+    PHYSICAL = "physical"
+    PCT_OF_RANGE = "pct_of_range"
+    SD_UNITS = "sd_units"
+
+
+PHYSICAL_SUBTOTALS = {"total_deg": ("pedal_angle", EMG_TIMING), "total_N": ("pedal_force_x", "pedal_force_y"),
+                      "total_N_m": ("crank_torque", "hip_moment", "knee_moment", "ankle_moment")}
+"""Sub-totals of the physical form, one per unit (there is no total across units)."""
+
+EMG_CYCLE_DEG = 360.0
+"""Reference of the EMG timing row in the percentage form: one crank cycle."""
+
+
+def curve_rms_forms(simulated, mean, sd, /) -> dict:
+    """The three RMS forms of one tracked curve on its grid.
+
+    Parameters
+    ----------
+    simulated, mean, sd : array_like, shape (n_grid,)
+        Simulated curve, subjects' mean and inter-subject SD (same unit).
+
+    Returns
+    -------
+    dict
+        ``{RmsForm.PHYSICAL: sqrt(mean(r^2)), RmsForm.PCT_OF_RANGE: 100 rms / ptp(mean),
+        RmsForm.SD_UNITS: sqrt(mean((r / sd)^2))}`` with ``r = simulated - mean`` (NaN percentage for a flat
+        mean).
+    """
+    y, m, s = (np.asarray(v, dtype=float) for v in (simulated, mean, sd))
+    r = y - m
+    rms = float(np.sqrt(np.mean(r * r)))
+    span = float(np.ptp(m))
+    return {RmsForm.PHYSICAL: rms, RmsForm.PCT_OF_RANGE: 100.0 * rms / span if span > 0 else float("nan"),
+            RmsForm.SD_UNITS: float(np.sqrt(np.mean((r / s) ** 2)))}
+
+
+def emg_rms_forms(residuals_deg, sd_deg, /) -> dict:
+    """The three RMS forms of the EMG timing row from the 2 n_mus circular residuals and their SDs (deg)."""
+    d = np.asarray(residuals_deg, dtype=float)
+    s = np.asarray(sd_deg, dtype=float)
+    if d.size == 0:
+        return {f: float("nan") for f in RmsForm}
+    rms = float(np.sqrt(np.mean(d * d)))
+    return {RmsForm.PHYSICAL: rms, RmsForm.PCT_OF_RANGE: 100.0 * rms / EMG_CYCLE_DEG,
+            RmsForm.SD_UNITS: float(np.sqrt(np.mean((d / s) ** 2)))}
+
+
+def with_totals(rows: dict, form, /) -> dict:
+    """Rows of one form followed by its totals: per-unit sub-totals (physical) or the sum of all rows.
+
+    A missing row (NaN, e.g. no EMG timing) counts as 0 in a sum, as in NH98's total.
+    """
+    out = {q: float(rows[q]) for q in RMS_ROWS}
+    if RmsForm(form) is RmsForm.PHYSICAL:
+        for name, members in PHYSICAL_SUBTOTALS.items():
+            out[name] = float(np.nansum([out[q] for q in members]))
+    else:
+        out["total"] = float(np.nansum([out[q] for q in RMS_ROWS]))
+    return out
+
+
+def rms_table(tracked, x, targets: TrackingTargets, /) -> dict:
+    """Table 2 rows of one solution in the three forms (:class:`RmsForm`), each with its totals.
 
     Parameters
     ----------
@@ -347,17 +417,27 @@ def rms_errors(tracked, x, targets: TrackingTargets, /) -> dict:
     Returns
     -------
     dict
-        ``quantity -> rms`` for ``RMS_ROWS`` (EMG timing over the 2 n_mus onset/offset residuals, deg; NaN if no
-        EMG timing) and ``"total"``, the plain sum of the rows (mixed units, as the paper's total).
+        ``form value -> {row -> rms}`` for ``RMS_ROWS`` plus :data:`PHYSICAL_SUBTOTALS` (physical) or
+        ``"total"`` (the normalised forms). EMG timing over the 2 n_mus onset/offset residuals; NaN without EMG.
     """
     y = np.asarray(tracked, dtype=float)
-    out = {}
-    rms_q = np.sqrt(np.mean((y - targets.mean) ** 2, axis=-1))
+    rows = {f: {} for f in RmsForm}
     for k, q in enumerate(TRACKED_QUANTITIES):
-        out[q] = float(rms_q[k])
+        for f, v in curve_rms_forms(y[k], targets.mean[k], targets.sd[k]).items():
+            rows[f][q] = v
     d_on, d_off = emg_timing_residuals_deg(np.asarray(x)[None, :], targets)
+    mask = targets.emg_mask
     d = np.concatenate([d_on.ravel(), d_off.ravel()])
-    out[EMG_TIMING] = float(np.sqrt(np.mean(d ** 2))) if d.size else float("nan")
-    ordered = {q: out[q] for q in RMS_ROWS}
-    ordered["total"] = float(np.nansum(list(ordered.values())))
-    return ordered
+    sd = np.concatenate([targets.emg_onset_sd_deg[mask], targets.emg_offset_sd_deg[mask]])
+    for f, v in emg_rms_forms(d, sd).items():
+        rows[f][EMG_TIMING] = v
+    return {str(f): with_totals(rows[f], f) for f in RmsForm}
+
+
+def rms_errors(tracked, x, targets: TrackingTargets, /) -> dict:
+    """RMS errors of one solution in physical units with per-unit sub-totals (Table 2 of NH98).
+
+    Returns ``rms_table(...)["physical"]``: ``quantity -> rms`` for ``RMS_ROWS`` (EMG timing in deg, NaN without
+    EMG timing) and the sub-totals ``total_deg``, ``total_N``, ``total_N_m``; no total across units.
+    """
+    return rms_table(tracked, x, targets)[str(RmsForm.PHYSICAL)]
