@@ -83,7 +83,7 @@ def default_excitations(shift_deg=0.0, scale=1.0) -> dict:
 
 
 def write_result(folder, criterion, *, error_scale=1.0, excitations=None, rms_override=None,
-                 with_simulation=True, seed=0) -> Path:
+                 with_simulation=True, seed=0, energetics=None) -> Path:
     """Write one optimisation result folder (docs/design.md section 5).
 
     The simulated curves are target + ``error_scale`` x a smooth, criterion-specific error. ``rms_override``
@@ -130,7 +130,8 @@ def write_result(folder, criterion, *, error_scale=1.0, excitations=None, rms_ov
     (folder / "rms_errors.csv").write_text(csv, encoding="utf-8")
     (folder / "result.json").write_text(json.dumps({
         "criterion": criterion, "J": 100.0 * error_scale, "status": "converged", "n_eval": 1234,
-        "wall_time_s": 1.0, "seed": seed, "configuration": {}, "versions": {"cyclecli": "test"}}), encoding="utf-8")
+        "wall_time_s": 1.0, "seed": seed, "configuration": {}, "versions": {"cyclecli": "test"},
+        **({} if energetics is None else {"energetics": energetics})}), encoding="utf-8")
     if with_simulation:
         write_simulation(folder / "simulation.parquet")
     return folder

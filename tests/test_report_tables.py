@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,7 +16,16 @@ from cyclecli.conventions import TRACKED_QUANTITIES
 from cyclecli.errors import UserInputError
 from cyclecli.io.tables import read_table, write_table
 from cyclecli.report.results import read_results, read_targets
-from cyclecli.report.tables import TABLE2_ROWS, build_table2, table2_csv, table2_markdown, write_table2
+from cyclecli.report.tables import (
+    PHYSICAL_ROWS,
+    TABLE2_ROWS,
+    build_table2,
+    paper_comparison_rows,
+    read_paper_table2,
+    table2_csv,
+    table2_markdown,
+    write_table2,
+)
 
 
 def _rms_from_parquet(path, quantity):
@@ -36,8 +46,25 @@ def test_table2_equals_rms_recomputed_from_tracking(tmp_path):
         # EMG timing: the fixture's rms_errors.csv value, computed there independently
         written = pd.read_csv(d / "rms_errors.csv").set_index("quantity")["rms"]
         assert table.value("emg_timing", crit) == pytest.approx(written["emg_timing"], abs=1e-5)
-        assert table.value("total", crit) == pytest.approx(sum(table.value(r, crit) for r in TABLE2_ROWS[:-1]))
-        assert table.value("total", crit) == pytest.approx(written["total"], abs=1e-5)
+        # physical form: per-unit sub-totals, no total across units
+        assert "total" not in table.values
+        assert table.value("total_N", crit) == pytest.approx(table.value("pedal_force_x", crit)
+                                                             + table.value("pedal_force_y", crit))
+        assert table.value("total_deg", crit) == pytest.approx(table.value("pedal_angle", crit)
+                                                               + table.value("emg_timing", crit))
+        # normalised forms: totals are sums of the eight rows; SD units from the parquet's own SD column
+        for form in ("pct_of_range", "sd_units"):
+            assert table.value("total", crit, form) == pytest.approx(
+                sum(table.value(r, crit, form) for r in TABLE2_ROWS[:-1]))
+        t = pq.read_table(d / "tracking.parquet").to_pandas()
+        for q in TRACKED_QUANTITIES:
+            dq = t[t["quantity"] == q]
+            z = (dq["simulated"] - dq["target_mean"]) / dq["target_sd"]
+            assert table.value(q, crit, "sd_units") == pytest.approx(float(np.sqrt(np.mean(z ** 2))), rel=1e-12)
+            span = dq["target_mean"].max() - dq["target_mean"].min()
+            assert table.value(q, crit, "pct_of_range") == pytest.approx(100 * table.value(q, crit) / span)
+        assert table.value("emg_timing", crit, "pct_of_range") == pytest.approx(
+            100 * table.value("emg_timing", crit) / 360)
 
 
 def test_analytic_rms_of_sinusoidal_and_constant_errors(tmp_path):
@@ -82,15 +109,22 @@ def test_disagreement_with_rms_file_is_logged(tmp_path, caplog):
 def test_markdown_and_csv_round_trip(tmp_path):
     targets_dir, dirs = study(tmp_path)
     table = build_table2(read_results(dirs), read_targets(targets_dir))
-    paths = write_table2(table, tmp_path / "out")
-    assert [p.name for p in paths] == ["table2.md", "table2.csv"]
+    paths = write_table2(table, tmp_path / "out", paper=read_paper_table2())
+    assert [p.name for p in paths] == ["table2.md", "table2.csv", "table2_normalised.md", "table2_normalised.csv",
+                                       "table2_paper.md", "table2_paper.csv"]
     back = pd.read_csv(tmp_path / "out" / "table2.csv").set_index("quantity")
-    assert list(back.index) == list(TABLE2_ROWS)
-    for row in TABLE2_ROWS:
+    assert list(back.index) == list(PHYSICAL_ROWS)
+    for row in PHYSICAL_ROWS:
         for c in table.criteria:
             assert back.loc[row, c] == pytest.approx(table.value(row, c), rel=1e-12)
+    norm = pd.read_csv(tmp_path / "out" / "table2_normalised.csv")
+    for form in ("pct_of_range", "sd_units"):
+        sub = norm[norm["form"] == form].set_index("quantity")
+        assert list(sub.index) == list(TABLE2_ROWS)
+        for c in table.criteria:
+            assert sub.loc["total", c] == pytest.approx(table.value("total", c, form), rel=1e-12)
     md = table2_markdown(table)
-    assert "| Pedal force Fy | N |" in md and "| **Total** |" in md
+    assert "| Pedal force Fy | N |" in md and "Total" not in md.replace("Sub-total", "")
     assert table2_csv(table).splitlines()[0] == "quantity,unit,J6,J7"
 
 
@@ -136,3 +170,45 @@ def test_results_against_other_targets_are_flagged(tmp_path, caplog):
     with caplog.at_level(logging.WARNING):
         assert not _check_same_targets(res, read_targets(other))
     assert "hip_moment" in caplog.text
+
+
+SEED = Path(__file__).resolve().parents[2] / "shared" / "seed" / "000_fcfd1c8826647193.txt"
+
+
+def test_paper_table2_transcription_is_consistent():
+    """The typed transcription: totals are the column sums (to the paper's rounding), 7 criteria, 9 rows."""
+    paper = read_paper_table2()
+    assert paper.criteria == ("J1", "J2", "J3", "J4", "J5", "J6", "J7")
+    for c in paper.criteria:
+        rows = sum(paper.value(r, c) for r in TABLE2_ROWS[:-1])
+        assert rows == pytest.approx(paper.value("total", c), abs=0.15)
+    assert paper.value("pedal_angle", "J1") == 22.5 and paper.value("total", "J7") == 66.3
+    # why the paper's rows cannot all be N and N m: the crank torque error of the force rows is at most
+    # r |dF| (0.17 m crank), far below the printed crank torque row for most criteria
+    over = [c for c in paper.criteria
+            if paper.value("crank_torque", c) > 0.17 * math.hypot(paper.value("pedal_force_x", c),
+                                                                   paper.value("pedal_force_y", c))]
+    assert over == ["J1", "J3", "J4", "J5", "J6", "J7"]
+
+
+@pytest.mark.skipif(not SEED.exists(), reason="../shared not present")
+def test_paper_table2_transcription_matches_the_seed_text():
+    lines = SEED.read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("Quantity\tJ1"))
+    paper = read_paper_table2()
+    for line, row in zip(lines[start + 1:start + 10], TABLE2_ROWS, strict=True):
+        label, *nums = line.split("\t")
+        assert label == paper.labels[row]
+        assert tuple(float(v) for v in nums) == paper.values[row]
+
+
+def test_paper_comparison_sets_the_paper_beside_our_percentage_form(tmp_path):
+    targets_dir, dirs = study(tmp_path, criteria=("J6", "J7", "J9"))
+    table = build_table2(read_results(dirs), read_targets(targets_dir))
+    paper = read_paper_table2()
+    rows = dict(paper_comparison_rows(table, paper))
+    for row in TABLE2_ROWS:
+        (c6, p6, o6), (c7, p7, o7), (c9, p9, o9) = rows[row]
+        assert (c6, c7, c9) == ("J6", "J7", "J9")
+        assert p6 == paper.value(row, "J6") and p7 == paper.value(row, "J7") and math.isnan(p9)
+        assert o7 == table.value(row, "J7", "pct_of_range")

@@ -29,12 +29,18 @@ class ReportOutput:
         Criterion of the muscle-level figures (None when they were not drawn).
     muscle_work_J : dict
         Muscle -> (positive, negative) work per revolution (J) for that criterion.
+    paper : PaperTable2
+        NH98 Table 2 as transcribed (set beside ours in ``table2_paper.md``).
+    energetics : dict
+        Criterion -> the 4th revolution's energetics record of its ``result.json`` (None when not recorded).
     """
 
     table: tables.Table2
     paths: tuple
     muscle_criterion: str | None
     muscle_work_J: dict
+    paper: tables.PaperTable2 | None = None
+    energetics: dict = dataclasses.field(default_factory=dict)
 
 
 def _check_same_targets(result, targets, /, *, rtol: float = 1e-6) -> bool:
@@ -115,10 +121,12 @@ def build_report(result_dirs, targets_dir, out_dir, /, *, muscle_criterion: str 
     for r in results:
         _check_same_targets(r, targets)
     table = tables.build_table2(results, targets)
+    paper = tables.read_paper_table2()
+    energetics = energetics_rows(results)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = list(tables.write_table2(table, out))
+    paths = list(tables.write_table2(table, out, paper=paper))
     sections = []
     for fn, stem in ((figures.figure3_tracking, "figure3_tracking"),
                      (figures.figure4_emg_timing, "figure4_emg_timing"),
@@ -134,7 +142,8 @@ def build_report(result_dirs, targets_dir, out_dir, /, *, muscle_criterion: str 
         sections += [(Path(stem).name, cap) for stem, cap in captions.items()]
     md = [f"# cyclecli report: {', '.join(names)}", "",
           f"Targets: `{targets.folder}`. Results: " + ", ".join(f"`{r.folder}`" for r in results) + ".", "",
-          tables.table2_markdown(table)]
+          tables.table2_markdown(table), tables.table2_normalised_markdown(table),
+          tables.paper_comparison_markdown(table, paper), energetics_markdown(energetics)]
     for stem, caption in sections:
         md += [f"![{stem}]({stem}.png)", "", caption, ""]
     if chosen is not None:
@@ -144,4 +153,54 @@ def build_report(result_dirs, targets_dir, out_dir, /, *, muscle_criterion: str 
         md.append("")
     paths.append(write_text_atomic(out / "report.md", "\n".join(md)))
     return ReportOutput(table=table, paths=tuple(paths), muscle_criterion=None if chosen is None
-                        else chosen.criterion, muscle_work_J=work)
+                        else chosen.criterion, muscle_work_J=work, paper=paper, energetics=energetics)
+
+
+ENERGETICS_COLUMNS = (("mean_cadence_rpm", "Cadence (rpm)", "{:.1f}"), ("crank_power_W", "Crank power (W)", "{:.1f}"),
+                      ("muscle_power_W", "Muscle power (W)", "{:.1f}"), ("fiber_power_W", "Fibre power (W)", "{:.1f}"),
+                      ("brake_power_W", "Brake power (W)", "{:.1f}"),
+                      ("delta_kinetic_energy_J", "Delta KE (J)", "{:+.2f}"),
+                      ("delta_kinetic_energy_fraction", "Delta KE / work", "{:+.1%}"))
+"""Columns of the energetics table of report.md: key of the record, header, format."""
+
+
+def energetics_rows(results, /) -> dict:
+    """Criterion -> the ``energetics`` record of its ``result.json`` (None when the result has none).
+
+    A result whose 4th revolution is not at steady state (``steady_state`` false: |delta KE| above the tolerance,
+    2 % of the work per revolution) is logged as a warning naming its folder.
+    """
+    out = {}
+    for r in results:
+        e = r.result.get("energetics") if isinstance(r.result, dict) else None
+        out[r.criterion] = e if isinstance(e, dict) else None
+        if out[r.criterion] is not None and not e.get("steady_state", True):
+            logger.warning("%s: the 4th revolution is NOT at steady state: delta KE %+.2f J = %+.1f %% of the work "
+                           "per revolution (tolerance %g %%)", r.folder / "result.json",
+                           e.get("delta_kinetic_energy_J", float("nan")),
+                           100 * e.get("delta_kinetic_energy_fraction", float("nan")),
+                           100 * e.get("steady_state_tolerance", float("nan")))
+    return out
+
+
+def energetics_markdown(energetics: dict, /) -> str:
+    """Power and steady state per criterion (4th revolution), non-steady solutions flagged."""
+    head = "| Criterion | " + " | ".join(h for _, h, _ in ENERGETICS_COLUMNS) + " | Steady state |"
+    lines = ["**Power and steady state of the 4th revolution** (`result.json` `energetics`, "
+             "cyclecli.model.energetics): crank power = both pedals' crank torques x crank speed; muscle power = "
+             "mean of the sum over the 30 musculotendons of -F_T v_MT; brake power absorbed by the crank load and "
+             "bearing; delta KE = change of the system's kinetic energy over the revolution, relative to the work "
+             "per revolution (mean crank power x period).", "", head,
+             "|---|" + "---:|" * len(ENERGETICS_COLUMNS) + "---|"]
+    for crit, e in energetics.items():
+        if e is None:
+            lines.append(f"| {crit} | " + " | ".join("n/a" for _ in ENERGETICS_COLUMNS) + " | not recorded |")
+            continue
+        cells = []
+        for key, _, fmt in ENERGETICS_COLUMNS:
+            v = e.get(key)
+            cells.append("n/a" if v is None else fmt.format(v))
+        tol = e.get("steady_state_tolerance", 0.02)
+        flag = "yes" if e.get("steady_state") else f"**NO** (\\|delta KE\\| > {100 * tol:g} % of the work)"
+        lines.append(f"| {crit} | " + " | ".join(cells) + f" | {flag} |")
+    return "\n".join(lines) + "\n"

@@ -141,7 +141,9 @@ def read_excitations(path, /) -> dict:
 
 
 def read_rms_file(path, /) -> dict:
-    """Read ``rms_errors.csv`` (``quantity,rms,unit``): quantity -> rms."""
+    """Read ``rms_errors.csv`` (``quantity,rms,unit[,rms_pct_of_range,rms_sd_units]``): quantity -> rms, and
+    ``"<quantity>:pct_of_range"`` / ``"<quantity>:sd_units"`` -> the normalised forms when the file has them.
+    """
     path = Path(path)
     if not path.exists():
         raise UserInputError("file not found", path=path)
@@ -150,9 +152,12 @@ def read_rms_file(path, /) -> dict:
         if reader.fieldnames is None or "quantity" not in reader.fieldnames or "rms" not in reader.fieldnames:
             raise UserInputError("expected columns quantity,rms,unit", path=path, key="rms")
         out = {}
+        extra = [(c, c.removeprefix("rms_")) for c in ("rms_pct_of_range", "rms_sd_units") if c in reader.fieldnames]
         for row in reader:
             try:
                 out[row["quantity"]] = float(row["rms"])
+                for col, form in extra:  # normalised forms, when written: "<quantity>:<form>"
+                    out[f"{row['quantity']}:{form}"] = float(row[col])
             except (TypeError, ValueError):
                 raise UserInputError(f"not a number: {row['rms']!r}", path=path, key="rms") from None
     return out
