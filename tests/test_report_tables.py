@@ -212,3 +212,16 @@ def test_paper_comparison_sets_the_paper_beside_our_percentage_form(tmp_path):
         assert (c6, c7, c9) == ("J6", "J7", "J9")
         assert p6 == paper.value(row, "J6") and p7 == paper.value(row, "J7") and math.isnan(p9)
         assert o7 == table.value(row, "J7", "pct_of_range")
+
+
+def test_without_emg_targets_the_optimisers_normalised_emg_rows_are_used(tmp_path):
+    targets_dir = write_targets(tmp_path / "t", with_emg=False)
+    folder = write_result(tmp_path / "r", "J7")
+    rms = pd.read_csv(folder / "rms_errors.csv")
+    rms["rms_pct_of_range"] = 1.5
+    rms["rms_sd_units"] = 0.25
+    rms.to_csv(folder / "rms_errors.csv", index=False)
+    table = build_table2(read_results([folder]), read_targets(targets_dir))
+    assert table.value("emg_timing", "J7", "pct_of_range") == 1.5
+    assert table.value("emg_timing", "J7", "sd_units") == 0.25
+    assert table.value("emg_timing", "J7") == pytest.approx(rms.set_index("quantity").loc["emg_timing", "rms"])
