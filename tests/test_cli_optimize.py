@@ -224,3 +224,19 @@ def test_the_model_rides_the_targets_bike_fit_and_records_it(tmp_path, toy):
     r = CliRunner().invoke(cli, ["optimize", *args, str(cfg3), "--out", str(tmp_path / "c")])
     assert r.exit_code == 2 and "bike_fit" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "c").exists()
+
+
+def test_cli_emg_weight_reading_option_reaches_the_problem(tmp_path, toy):
+    targets = write_twin_targets(tmp_path / "targets")
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(CONFIG)
+    args = ["--targets", str(targets), "--criterion", "J7", "--maxevl", "10", "--workers", "1", "--config", str(cfg)]
+    assert run([*args, "--out", str(tmp_path / "a")]).exit_code == 0
+    assert run([*args, "--out", str(tmp_path / "b"), "--emg-weight-reading", "all_points"]).exit_code == 0
+    a, b = (json.loads((tmp_path / d / "result.json").read_text()) for d in ("a", "b"))
+    assert a["configuration"]["problem"]["emg_weight_reading"] == "time_steps"
+    assert b["configuration"]["problem"]["emg_weight_reading"] == "all_points"
+    ck = json.loads((tmp_path / "b" / "checkpoint.json").read_text())
+    assert ck["fingerprint"]["emg_weight_reading"] == "all_points"
+    r = CliRunner().invoke(cli, ["optimize", *args, "--out", str(tmp_path / "c"), "--emg-weight-reading", "x"])
+    assert r.exit_code == 2 and "time_steps" in r.output
