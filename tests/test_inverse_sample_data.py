@@ -123,3 +123,20 @@ def test_sample_targets_are_complete(pipeline):
     i = tg.quantities.index("crank_torque")
     assert 45 < tg.crank_angle_deg[np.argmax(tg.mean[i])] < 135 and tg.mean[i].mean() > 5
     assert all(acc >= 10 for acc, _ in run.cycles.values())
+
+
+def test_bike_fit_in_the_targets_is_the_riders_true_fit(sample, pipeline):
+    """targets.parquet's bike_fit (hip joint centre from the ASIS marker, crank-spindle marker) against the
+    generator's true hip joint centre and crank spindle: within 0.5 mm for every rider."""
+    out, _ = pipeline
+    fit = read_targets(out).bike_fit
+    assert fit is not None and len(fit["subjects"]) == len(_truth_files(sample))
+    for p in _truth_files(sample):
+        df, _ = read_table(p)
+        sid = p.name.split("_")[0]
+        true_x = float(np.mean(df["hip_joint_centre_x_m"] - df["crank_spindle_x_m"]))
+        true_y = float(np.mean(df["hip_joint_centre_y_m"] - df["crank_spindle_y_m"]))
+        got = fit["subjects"][sid]
+        assert got["crank_centre_from"] == "crank_spindle marker"
+        assert abs(got["hip_x_m"] - true_x) < 5e-4 and abs(got["hip_y_m"] - true_y) < 5e-4
+    assert fit["hip_x_m"] == pytest.approx(np.mean([s["hip_x_m"] for s in fit["subjects"].values()]))
