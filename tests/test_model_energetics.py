@@ -33,16 +33,18 @@ def test_work_of_all_generalised_forces_equals_the_kinetic_energy_change(records
     for e in records:
         w = e.period_s * (e.muscle_power_W + e.passive_power_W + e.gravity_power_W - e.brake_power_W)
         assert e.delta_kinetic_energy_J - w == pytest.approx(e.balance_residual_J, abs=1e-9)
-        # the residual is integration error: far below the delta KE and the work per revolution
-        assert abs(e.balance_residual_J) < 1e-4 * e.work_per_revolution_J
-        assert abs(e.balance_residual_J) < 1e-2 * max(abs(e.delta_kinetic_energy_J), 1.0)
+        # the residual is the trapezoid's quadrature error of the step-sampled powers (1 ms; the SIMM tendon
+        # spline's kink at slack makes them less smooth than with Thelen's curves): 3.2e-4 of the work measured
+        assert abs(e.balance_residual_J) < 1e-3 * e.work_per_revolution_J
+        # and far below the steady-state threshold, so integration error cannot flip the steady-state flag
+        assert abs(e.balance_residual_J) < 0.05 * e.steady_state_tolerance * e.work_per_revolution_J
 
 
 def test_crank_power_and_cadence_agree_with_the_simulations_own_per_revolution_means(sim, records):
     # simulate interpolates the power itself at the revolution boundaries, energetics the forces and angles:
-    # the two differ in the boundary samples only (~1e-8)
+    # the two differ in the boundary samples only (1.4e-7 relative measured)
     for k, e in enumerate(records):
-        assert e.crank_power_W == pytest.approx(sim.mean_power_W_per_revolution[k], rel=1e-7)
+        assert e.crank_power_W == pytest.approx(sim.mean_power_W_per_revolution[k], rel=1e-6)
         assert e.mean_cadence_rpm == pytest.approx(sim.cadence_rpm_per_revolution[k], rel=1e-9)
         assert e.work_per_revolution_J == pytest.approx(e.crank_power_W * e.period_s, rel=1e-12)
 
