@@ -70,23 +70,15 @@ def output_paths(out_dir, trial_id: str) -> tuple[Path, Path]:
     return out / f"{trial_id}.timeseries.parquet", out / f"{trial_id}.cycles.parquet"
 
 
-def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, input_sha256: dict) -> tuple[Path, Path]:
-    """Write the two processed files of a trial atomically; returns their paths.
+def processed_frames(result: ProcessedTrial, /):
+    """The two tables of a processed trial, as written to disk: ``(timeseries, cycles)`` DataFrames.
 
-    Parameters
-    ----------
-    result : ProcessedTrial
-        From :func:`cyclecli.processing.process_trial`.
-    out_dir : path-like
-        Output folder (created).
-    parameters : dict
-        The processing configuration (``config_to_dict(ProcessConfig)``).
-    input_sha256 : dict
-        Input file -> SHA-256.
+    ``timeseries`` has one row per video frame (:func:`timeseries_columns`); ``cycles`` one row per (cycle,
+    crank-angle sample) with ``cycle_index``, ``crank_angle_deg``, ``accepted``, ``cadence_rpm``,
+    ``mean_power_W`` and the time-series columns.
     """
     import pandas as pd
 
-    ts_path, cyc_path = output_paths(out_dir, result.info.trial_id)
     cols = timeseries_columns()
     ts = pd.DataFrame({c: result.timeseries[c] for c in cols})
     ts["cycle_index"] = ts["cycle_index"].astype(np.int64)
@@ -102,7 +94,26 @@ def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, inp
         if c != "cycle_index":
             long[c] = cyc.columns[c].reshape(-1)
     cycles = pd.DataFrame(long)
+    return ts, cycles
 
+
+def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, input_sha256: dict) -> tuple[Path, Path]:
+    """Write the two processed files of a trial atomically; returns their paths.
+
+    Parameters
+    ----------
+    result : ProcessedTrial
+        From :func:`cyclecli.processing.process_trial`.
+    out_dir : path-like
+        Output folder (created).
+    parameters : dict
+        The processing configuration (``config_to_dict(ProcessConfig)``).
+    input_sha256 : dict
+        Input file -> SHA-256.
+    """
+    ts_path, cyc_path = output_paths(out_dir, result.info.trial_id)
+    ts, cycles = processed_frames(result)
+    cyc = result.cycles
     meta = {"subject": dataclasses.asdict(result.info), "parameters": parameters,
             "provenance": {"input_sha256": dict(input_sha256), "cyclecli_version": __version__},
             **result.summary(),

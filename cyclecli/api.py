@@ -1,0 +1,435 @@
+"""The Python API: the study's stages for notebooks and scripts (docs/python-api.md).
+
+Each function runs one stage exactly as its ``cyclecli`` command does (the same readers, core and writers) and
+returns a small frozen result record holding pandas DataFrames, so a notebook never has to re-read the files::
+
+    from cyclecli import api
+    proc = api.process("sample_data/", out_dir="work/processed")
+    proc.summary                       # one row per trial
+    ids = api.inverse_dynamics(proc, out_dir="work/targets")
+    ids.targets                        # the tracking targets (mean and SD per quantity and crank angle)
+
+Inputs are paths (as on the command line) or the records returned by the previous stage. ``out_dir`` is where
+the stage writes the same files as its command; stages whose outputs are read by a later stage (``process``,
+``inverse_dynamics``, ``optimize``) need it only when their record is passed on. ``simulate`` works in memory
+when ``out_dir`` is omitted. User errors raise :class:`cyclecli.errors.UserInputError`, as in the CLI.
+
+Nothing here configures logging or prints: progress is reported through the optional ``progress`` callbacks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cyclecli.errors import UserInputError
+from cyclecli.resources import example_excitations, sample_data_dir
+
+__all__ = ["sample_data_dir", "example_excitations", "ProcessOutput", "InverseDynamicsOutput", "SimulateOutput",
+           "OptimizeOutput", "ReportResult", "process", "inverse_dynamics", "simulate", "optimize", "report"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ProcessOutput:
+    """What :func:`process` computed (and wrote, when ``out_dir`` was given).
+
+    Attributes
+    ----------
+    summary : pandas.DataFrame
+        One row per trial: ``trial_id``, ``subject_id``, ``n_cycles``, ``n_accepted``, ``n_rejected_cadence``,
+        ``n_rejected_power``, ``mean_cadence_rpm``, ``mean_power_W``.
+    timeseries : dict of str -> pandas.DataFrame
+        Trial id -> the processed time series (the columns of ``<trial_id>.timeseries.parquet``; SI units).
+    cycles : dict of str -> pandas.DataFrame
+        Trial id -> the crank cycles on the crank-angle grid (the columns of ``<trial_id>.cycles.parquet``).
+    out_dir : Path or None
+        The folder written, or None.
+    paths : tuple of Path
+        The files written.
+    """
+
+    summary: pd.DataFrame
+    timeseries: dict
+    cycles: dict
+    out_dir: Path | None
+    paths: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class InverseDynamicsOutput:
+    """What :func:`inverse_dynamics` computed and wrote.
+
+    Attributes
+    ----------
+    targets : pandas.DataFrame
+        ``targets.parquet`` (long format): ``quantity``, ``crank_angle_deg``, ``mean``, ``sd``, ``n_subjects``,
+        ``units`` for the seven tracked quantities (N, deg, N m).
+    subject_means : pandas.DataFrame
+        ``subject_means.parquet``: each subject's mean curves.
+    n_subjects : int
+    out_dir : Path
+        The targets folder (the ``targets`` input of :func:`optimize` and :func:`report`).
+    paths : tuple of Path
+    """
+
+    targets: pd.DataFrame
+    subject_means: pd.DataFrame
+    n_subjects: int
+    out_dir: Path
+    paths: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SimulateOutput:
+    """What :func:`simulate` computed.
+
+    Attributes
+    ----------
+    last_revolution : pandas.DataFrame
+        The last revolution on the crank-angle grid (the columns of ``last_revolution.parquet``).
+    history : pandas.DataFrame
+        The state history, one row per integration step (``state_history.parquet``).
+    revolutions : pandas.DataFrame
+        ``revolution``, ``cadence_rpm``, ``mean_power_W`` of every revolution.
+    status : str
+        ``"ok"``, ``"stalled"`` or ``"failed"``.
+    result : cyclecli.model.simulate.SimulationResult
+        The raw arrays.
+    out_dir : Path or None
+    paths : tuple of Path
+    """
+
+    last_revolution: pd.DataFrame
+    history: pd.DataFrame
+    revolutions: pd.DataFrame
+    status: str
+    result: Any
+    out_dir: Path | None
+    paths: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class OptimizeOutput:
+    """What :func:`optimize` found and wrote.
+
+    Attributes
+    ----------
+    criterion : str
+    j : float
+        Criterion value at the optimum (without penalties).
+    status : str
+        ``converged``, ``maxevl`` or ``stopped``.
+    n_eval : int
+    cadence_rpm : float
+        Mean cadence of the last simulated revolution.
+    excitations : cyclecli.model.excitation.ExcitationPattern
+        The optimal excitations (pass them to :func:`simulate`).
+    tracking : pandas.DataFrame
+        ``tracking.parquet``: quantity, crank_angle_deg, simulated, target_mean, target_sd, unit.
+    rms_errors : pandas.DataFrame
+        ``rms_errors.csv``: quantity, rms, unit (the rows of Table 2).
+    result : cyclecli.optimize.run.OptimizationResult
+    out_dir : Path
+        The result folder (an input of :func:`report`).
+    paths : tuple of Path
+    """
+
+    criterion: str
+    j: float
+    status: str
+    n_eval: int
+    cadence_rpm: float
+    excitations: Any
+    tracking: pd.DataFrame
+    rms_errors: pd.DataFrame
+    result: Any
+    out_dir: Path
+    paths: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ReportResult:
+    """What :func:`report` wrote.
+
+    Attributes
+    ----------
+    table2 : pandas.DataFrame
+        Table 2 of Neptune & Hull (1998): one row per quantity (index), one column per criterion.
+    muscle_work_J : pandas.DataFrame
+        Positive and negative work per revolution of each muscle for the muscle-level criterion (may be empty).
+    out_dir : Path
+    paths : tuple of Path
+    """
+
+    table2: pd.DataFrame
+    muscle_work_J: pd.DataFrame
+    out_dir: Path
+    paths: tuple
+
+
+def _as_paths(inputs, /) -> list[Path]:
+    if isinstance(inputs, (str, Path)):
+        return [Path(inputs)]
+    return [Path(p) for p in inputs]
+
+
+def process(trials, /, *, out_dir=None, config=None, **overrides) -> ProcessOutput:
+    """Filter, differentiate and cut raw trials into crank cycles (``cyclecli process``).
+
+    Parameters
+    ----------
+    trials : path-like or sequence of path-like
+        Trial metadata TOML files or folders of them (docs/data-formats.md).
+    out_dir : path-like, optional
+        Write ``<trial_id>.timeseries.parquet`` and ``<trial_id>.cycles.parquet`` here (needed to pass the result
+        on to :func:`inverse_dynamics`). Without it nothing is written.
+    config : path-like or cyclecli.processing.process.ProcessConfig, optional
+        A TOML file with a ``[process]`` table, or the configuration itself.
+    **overrides
+        ``ProcessConfig`` fields, e.g. ``marker_cutoff_hz=6.0`` (None values are ignored).
+
+    Returns
+    -------
+    ProcessOutput
+
+    Raises
+    ------
+    UserInputError
+        Bad trial files or configuration; nothing is written then.
+    """
+    from cyclecli.io.processed import config_to_dict, processed_frames, write_processed
+    from cyclecli.io.trial import discover_trials, read_trial
+    from cyclecli.processing.process import ProcessConfig, process_trial
+
+    if isinstance(config, ProcessConfig):
+        cfg = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    else:
+        from cyclecli.cli.process import build_config
+
+        cfg = build_config(config, **overrides)
+    results, seen = [], {}
+    for path in discover_trials(_as_paths(trials)):
+        raw = read_trial(path, checks=cfg.checks)
+        tid = raw.info.trial_id
+        if tid in seen:
+            raise UserInputError(f"trial_id '{tid}' also used by {seen[tid]}", path=path, key="trial.trial_id")
+        seen[tid] = path
+        results.append((raw, process_trial(raw, config=cfg)))
+    rows, timeseries, cycles, written = [], {}, {}, []
+    params = config_to_dict(cfg)
+    for _raw, res in results:
+        s = res.summary()
+        rows.append({"trial_id": res.info.trial_id, "subject_id": res.info.subject_id,
+                     **{k: s[k] for k in ("n_cycles", "n_accepted", "n_rejected_cadence", "n_rejected_power",
+                                          "mean_cadence_rpm", "mean_power_W")}})
+        timeseries[res.info.trial_id], cycles[res.info.trial_id] = processed_frames(res)
+    if out_dir is not None:
+        for raw, res in results:
+            written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256)
+    return ProcessOutput(summary=pd.DataFrame(rows), timeseries=timeseries, cycles=cycles,
+                         out_dir=None if out_dir is None else Path(out_dir), paths=tuple(written))
+
+
+def inverse_dynamics(processed, /, *, out_dir, emg_timing=None, sd_floor: dict | None = None,
+                     on_trial: Callable[[str], None] | None = None) -> InverseDynamicsOutput:
+    """Newton-Euler joint moments and the tracking targets (``cyclecli inverse-dynamics``).
+
+    Parameters
+    ----------
+    processed : ProcessOutput, path-like or sequence of path-like
+        The result of :func:`process` (written with ``out_dir``) or processed folders / files.
+    out_dir : path-like
+        Output folder (targets.parquet, emg_targets.parquet, subject_means.parquet, per-trial tables).
+    emg_timing : path-like, optional
+        EMG onset/offset CSV; default the package's Neptune et al. (1997) table.
+    sd_floor : dict, optional
+        Quantity -> minimum target SD in N, deg or N m.
+    on_trial : callable, optional
+        Called with each trial id when it is done.
+
+    Returns
+    -------
+    InverseDynamicsOutput
+    """
+    from cyclecli.io.targets import read_subject_means, run_inverse_dynamics
+
+    if isinstance(processed, ProcessOutput):
+        if processed.out_dir is None:
+            raise UserInputError("the processed trials were not written: call api.process(..., out_dir=...)",
+                                 key="processed")
+        inputs = [processed.out_dir]
+    else:
+        inputs = _as_paths(processed)
+    run = run_inverse_dynamics(inputs, out_dir=out_dir, emg_timing=emg_timing, sd_floor=sd_floor or None,
+                               on_trial=on_trial)
+    out = Path(out_dir)
+    targets = pd.read_parquet(out / "targets.parquet")
+    means = read_subject_means(out / "subject_means.parquet")
+    return InverseDynamicsOutput(targets=targets, subject_means=means, n_subjects=run.n_subjects, out_dir=out,
+                                 paths=tuple(run.outputs))
+
+
+def _pattern(excitations, /):
+    from cyclecli.io.excitations import excitations_from_mapping, read_excitations
+    from cyclecli.model.excitation import ExcitationPattern
+
+    if isinstance(excitations, ExcitationPattern):
+        return excitations, None
+    if isinstance(excitations, OptimizeOutput):
+        return excitations.excitations, excitations.out_dir / "excitations.toml"
+    if isinstance(excitations, (str, Path)):
+        return read_excitations(excitations), Path(excitations)
+    if isinstance(excitations, dict):
+        return excitations_from_mapping(excitations), None
+    return ExcitationPattern.from_vector(np.asarray(excitations, dtype=float)), None
+
+
+def simulate(excitations, /, *, model=None, revolutions: int = 4, integrator: str | None = None,
+             out_dir=None) -> SimulateOutput:
+    """Run the forward-dynamic bicycle-rider model (``cyclecli simulate``).
+
+    Parameters
+    ----------
+    excitations : path-like, ExcitationPattern, OptimizeOutput, dict or array_like (27,)
+        An excitation TOML file, a pattern, an optimisation result (its optimal excitations), the
+        ``{"excitations": {GROUP: {...}}}`` mapping of the TOML format, or the optimiser's parameter vector.
+    model : path-like or BicycleRiderModel, optional
+        Default: the shipped Neptune & Hull (1998) model.
+    revolutions : int
+        Crank revolutions; the last one is reported on the crank-angle grid.
+    integrator : {"rk4", "etdrk4", "ros2", "radau"}, optional
+        Default: the model file's.
+    out_dir : path-like, optional
+        Also write the files of ``cyclecli simulate`` here.
+
+    Returns
+    -------
+    SimulateOutput
+    """
+    from cyclecli.io.simulation import history_frame, last_revolution_frame, write_simulation
+    from cyclecli.model.model import DEFAULT_MODEL_FILE, BicycleRiderModel, load_model
+    from cyclecli.model.simulate import simulate as _simulate
+
+    pattern, pattern_path = _pattern(excitations)
+    mdl = model if isinstance(model, BicycleRiderModel) else load_model(model)
+    if not 1 <= int(revolutions) <= 100:
+        raise UserInputError(f"expected 1 to 100 revolutions, found {revolutions}", key="revolutions")
+    result = _simulate(mdl, pattern, revolutions=int(revolutions), integrator=integrator)
+    revs = pd.DataFrame({"revolution": np.arange(1, result.cadence_rpm_per_revolution.size + 1),
+                         "cadence_rpm": result.cadence_rpm_per_revolution,
+                         "mean_power_W": result.mean_power_W_per_revolution})
+    paths: list = []
+    if out_dir is not None:
+        model_path = mdl.source or DEFAULT_MODEL_FILE
+        if pattern_path is None:
+            from cyclecli.io.excitations import write_excitations
+
+            pattern_path = write_excitations(pattern, Path(out_dir) / "excitations.toml",
+                                             header="excitations of a cyclecli.api.simulate call")
+            paths.append(pattern_path)
+        paths += write_simulation(result, out_dir, pattern=pattern, model_path=model_path,
+                                  excitations_path=pattern_path)
+    last = last_revolution_frame(result) if result.last_revolution else pd.DataFrame()
+    return SimulateOutput(last_revolution=last, history=history_frame(result), revolutions=revs,
+                          status=result.status, result=result, out_dir=None if out_dir is None else Path(out_dir),
+                          paths=tuple(paths))
+
+
+def _targets_dir(targets, /) -> Path:
+    if isinstance(targets, InverseDynamicsOutput):
+        return targets.out_dir
+    return Path(targets)
+
+
+def optimize(targets, /, *, out_dir, criterion: str = "J7", maxevl: int | None = None, seed: int = 0,
+             workers: int | None = None, config=None, resume: bool = False,
+             progress: Callable[[Any], None] | None = None) -> OptimizeOutput:
+    """Anneal the 27 excitation parameters to track the targets (``cyclecli optimize``).
+
+    Parameters
+    ----------
+    targets : InverseDynamicsOutput or path-like
+        The targets folder of :func:`inverse_dynamics`.
+    out_dir : path-like
+        Result folder (excitations.toml, tracking.parquet, rms_errors.csv, result.json, simulation.parquet,
+        checkpoint.json).
+    criterion : str
+        ``J1``..``J7`` (Neptune & Hull 1998, eqs. 5-12) or a criterion TOML file.
+    maxevl : int, optional
+        Evaluation budget (default: the configuration's, 20000).
+    seed : int
+        Seed of the annealer.
+    workers : int, optional
+        Parallel workers (default: all cores); the result does not depend on it.
+    config : path-like, optional
+        Optimisation configuration TOML (docs/optimize.md).
+    resume : bool
+        Continue the run whose checkpoint is in ``out_dir``.
+    progress : callable, optional
+        ``progress(AnnealProgress)`` after every sweep (temperature, best J, acceptance, evaluations, ETA).
+
+    Returns
+    -------
+    OptimizeOutput
+    """
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.io.optimize_results import run_optimize
+
+    result, paths = run_optimize(_targets_dir(targets), out_dir, criterion=criterion, config_path=config, seed=seed,
+                                 workers=workers, maxevl=maxevl, resume=resume, progress=progress)
+    out = Path(out_dir)
+    tracking = pd.read_parquet(out / "tracking.parquet")
+    rms = pd.read_csv(out / "rms_errors.csv")
+    import json
+
+    record = json.loads((out / "result.json").read_text(encoding="utf-8"))
+    return OptimizeOutput(criterion=record["criterion"], j=float(result.j), status=result.status,
+                          n_eval=int(result.n_eval), cadence_rpm=float(result.cadence_rpm),
+                          excitations=read_excitations(out / "excitations.toml"), tracking=tracking,
+                          rms_errors=rms, result=result, out_dir=out, paths=tuple(paths))
+
+
+def report(results: Sequence, /, *, targets, out_dir, muscle_criterion: str | None = None,
+           formats: Sequence[str] = ("png", "pdf")) -> ReportResult:
+    """Table 2 and Figures 3-5 of Neptune & Hull (1998) (``cyclecli report``).
+
+    Parameters
+    ----------
+    results : sequence of OptimizeOutput or path-like
+        One optimisation result per criterion.
+    targets : InverseDynamicsOutput or path-like
+        The targets folder the optimisations tracked.
+    out_dir : path-like
+        Output folder (table2.md/.csv, figures, report.md).
+    muscle_criterion : str, optional
+        Criterion of the muscle-level figures (default J7 if present, else the last).
+    formats : sequence of {"png", "pdf"}
+
+    Returns
+    -------
+    ReportResult
+    """
+    from cyclecli.report.build import build_report
+    from cyclecli.report.tables import TABLE2_ROWS
+
+    if isinstance(results, (OptimizeOutput, str, Path)):
+        results = [results]
+    dirs = [r.out_dir if isinstance(r, OptimizeOutput) else Path(r) for r in results]
+    bad = [f for f in formats if f not in ("png", "pdf")]
+    if bad:
+        raise UserInputError(f"unknown figure format {bad[0]!r}; expected png or pdf", key="formats")
+    out = build_report(dirs, _targets_dir(targets), out_dir, muscle_criterion=muscle_criterion,
+                       formats=tuple(formats))
+    t = out.table
+    table2 = pd.DataFrame({c: [t.values[row][i] for row in TABLE2_ROWS] for i, c in enumerate(t.criteria)},
+                          index=pd.Index(list(TABLE2_ROWS), name="quantity"))
+    work = pd.DataFrame([{"muscle": m, "positive_work_J": float(pos), "negative_work_J": float(neg)}
+                         for m, (pos, neg) in out.muscle_work_J.items()],
+                        columns=["muscle", "positive_work_J", "negative_work_J"])
+    return ReportResult(table2=table2, muscle_work_J=work, out_dir=Path(out_dir), paths=tuple(out.paths))
+
