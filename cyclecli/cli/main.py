@@ -8,8 +8,8 @@ User errors (:class:`cyclecli.errors.UserInputError`) become a one-line message 
 from __future__ import annotations
 
 import importlib
-import logging
 import sys
+from pathlib import Path
 
 import click
 
@@ -44,8 +44,10 @@ class LazyGroup(click.Group):
         """Import and return the command ``cmd_name``."""
         if cmd_name not in COMMANDS or not _available(cmd_name):
             return None
+        from cyclecli.cli._common import add_logging_options
+
         module = importlib.import_module(COMMANDS[cmd_name][0])
-        return module.command
+        return add_logging_options(module.command)
 
     def format_commands(self, ctx, formatter):
         """List commands with their short help without importing them."""
@@ -69,28 +71,22 @@ class LazyGroup(click.Group):
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="cyclecli")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Errors only: no status, tables or progress on stderr.")
+@click.option("--log-file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Append a time-stamped log (what the console shows, info messages) to this file.")
 @click.pass_context
-def cli(ctx, verbose):
+def cli(ctx, verbose, quiet, log_file):
     """cyclecli: cycling biomechanics from raw trials to a muscle-driven simulation.
 
     Re-creates Neptune & Hull (1998), J Biomech Eng 120:334. Stages: sample-data -> process ->
-    inverse-dynamics -> optimize (simulate) -> report; `run` executes a pipeline TOML.
+    inverse-dynamics -> optimize (simulate) -> report; `run` executes a pipeline TOML. The logging options
+    -v, -q and --log-file are accepted here and after every command.
     """
-    from rich.logging import RichHandler
+    from cyclecli.cli._common import configure_logging
 
-    level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
-    root = logging.getLogger("cyclecli")
-    root.handlers.clear()
-    root.addHandler(RichHandler(show_path=False, console=_err_console()))
-    root.setLevel(level)
+    configure_logging(verbose=verbose, quiet=quiet, log_file=log_file, reset=True)
     ctx.ensure_object(dict)
     ctx.obj["verbose"] = verbose
-
-
-def _err_console():
-    from rich.console import Console
-
-    return Console(stderr=True)
 
 
 def main():  # pragma: no cover - console entry convenience

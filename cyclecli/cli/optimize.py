@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from cyclecli.cli._common import console, say_wrote
+from cyclecli.cli._common import MIRROR_LOGGER_NAME, console, final_path, say, say_wrote
 
 logger = logging.getLogger(__name__)
 
@@ -21,33 +21,60 @@ def _fmt_s(s: float) -> str:
 
 
 class _ProgressView:
-    """Rich progress line fed by the annealer's callback: T, best/current J, acceptance, evals, rates, times."""
+    """Progress of the annealer, fed by its callback after every sweep.
+
+    On a terminal: a rich progress line (T, best/current J, acceptance, evals, rates, times). Elsewhere (a log
+    file, a scheduler job) one plain line per finished temperature on stderr, without -v: temperature, best J,
+    the acceptance ratio of that temperature, evaluations and the time estimate. Both go into --log-file.
+    """
 
     def __init__(self, maxevl: int):
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
         self.live = console.is_terminal
+        self.maxevl = maxevl
         self.progress = Progress(TextColumn("[bold]anneal"), BarColumn(), MofNCompleteColumn(),
                                  TextColumn("{task.fields[info]}"), console=console, transient=False,
                                  disable=not self.live)
         self.task = self.progress.add_task("anneal", total=maxevl, info="")
-        self._last_temperature = None
+        self._last = None
+        self._reported = None
 
     def __enter__(self):
         self.progress.__enter__()
         return self
 
     def __exit__(self, *exc):
+        if self._last is not None and self._reported != self._last.n_temperatures:
+            self._report(self._last, finished=False)
         return self.progress.__exit__(*exc)
+
+    @staticmethod
+    def temperature_line(p, *, finished: bool = True) -> str:
+        """One line about temperature stage ``p.n_temperatures`` (as it stood at ``p``)."""
+        what = "temperature" if finished else "stopped in temperature"
+        # n_temperatures counts the stages completed before this sweep's stage
+        return (f"anneal {what} {p.n_temperatures + 1}: T={p.temperature:.4g} "
+                f"J_best={p.f_best:.6g} acceptance={p.acceptance_ratio:.2f} evaluations={p.n_eval}/{p.maxevl} "
+                f"{p.evals_per_s:.1f} eval/s elapsed {_fmt_s(p.elapsed_s)} ETA <= {_fmt_s(p.remaining_s)}")
+
+    def _report(self, p, *, finished: bool = True) -> None:
+        line = self.temperature_line(p, finished=finished)
+        self._reported = p.n_temperatures
+        if self.live:
+            logging.getLogger(MIRROR_LOGGER_NAME).info("%s", line)  # the bar shows it; the log file keeps it
+        else:
+            say(line)
 
     def __call__(self, p):
         info = (f"T={p.temperature:.4g}  best={p.f_best:.6g}  current={p.f_current:.6g}  "
                 f"acc={p.acceptance_ratio:.2f}  {p.evals_per_s:.1f} eval/s  elapsed {_fmt_s(p.elapsed_s)}  "
                 f"remaining <= {_fmt_s(p.remaining_s)}")
         self.progress.update(self.task, completed=p.n_eval, info=info)
-        if not self.live and p.n_temperatures != self._last_temperature:
-            self._last_temperature = p.n_temperatures
-            logger.info("temperature %d: %s n_eval=%d", p.n_temperatures, info, p.n_eval)
+        if self._last is not None and p.n_temperatures != self._last.n_temperatures:
+            # the previous sweep was the last of a temperature: report that temperature's final figures
+            self._report(self._last)
+        self._last = p
 
 
 @click.command("optimize")
@@ -88,9 +115,9 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, emg_weight_r
                                          workers=workers, maxevl=maxevl, resume=resume, progress=view,
                                          emg_weight_reading=emg_weight_reading)
     except OptimizationInterrupted as exc:
-        console.print(f"[yellow]interrupted[/yellow] after {exc.n_eval} evaluations; checkpoint "
-                      f"{exc.checkpoint_path}; continue with --resume")
+        say(f"interrupted after {exc.n_eval} evaluations; checkpoint {final_path(exc.checkpoint_path)}; "
+            "continue with --resume")
         sys.exit(130)
-    console.print(f"{result.status}: J = {result.j:.6g} ({result.message}); {result.n_eval} evaluations, "
-                  f"{result.wall_time_s:.1f} s, cadence {result.cadence_rpm:.2f} rpm")
+    say(f"{result.status}: J = {result.j:.6g} ({result.message}); {result.n_eval} evaluations, "
+        f"{result.wall_time_s:.1f} s, cadence {result.cadence_rpm:.2f} rpm")
     say_wrote(*paths)

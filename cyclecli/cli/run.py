@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cyclecli.cli._common import console
+from cyclecli.cli._common import say
 
 
 @click.command("run")
@@ -23,7 +23,8 @@ def command(pipeline_file, force, only, dry_run):
     from cyclecli.pipeline.stages import run_pipeline
 
     pipeline = load_pipeline(pipeline_file)
-    console.print(f"[bold]pipeline[/bold] {pipeline.info.name}: output in {pipeline.output_dir}")
+    say(f"pipeline {pipeline.info.name}: output in {pipeline.output_dir}",
+        markup=f"[bold]pipeline[/bold] {pipeline.info.name}: output in {pipeline.output_dir}")
     t0 = time.perf_counter()
 
     current = {"key": None}
@@ -32,27 +33,27 @@ def command(pipeline_file, force, only, dry_run):
         current["key"] = stage.key if event == "start" else None
         tag = f"[{index}/{total}] {stage.key}"
         if event == "skip":
-            console.print(f"[dim]{tag}: up to date, skipped[/dim]")
+            say(f"{tag}: up to date, skipped", markup=f"[dim]{tag}: up to date, skipped[/dim]")
         elif event == "start":
-            console.print(f"[bold cyan]{tag}[/bold cyan]: running ({detail})")
+            say(f"{tag}: running ({detail})", markup=f"[bold cyan]{tag}[/bold cyan]: running ({detail})")
         elif event == "done":
-            console.print(f"[green]{tag}: done in {detail}[/green]")
+            say(f"{tag}: done in {detail}", markup=f"[green]{tag}: done in {detail}[/green]")
         elif event == "would run":
-            console.print(f"[cyan]{tag}: would run ({detail})[/cyan]")
+            say(f"{tag}: would run ({detail})", markup=f"[cyan]{tag}: would run ({detail})[/cyan]")
 
     try:
         outcomes = run_pipeline(pipeline, force=force, only=only, on_event=on_event, dry_run=dry_run)
     except Exception:
         where = f" in stage '{current['key']}'" if current["key"] else ""
-        console.print(f"[red]pipeline stopped{where}[/red]: outputs of the finished stages are kept; fix the "
-                      "problem and re-run to continue")
+        say(f"pipeline stopped{where}: outputs of the finished stages are kept; fix the problem and re-run to "
+            "continue", markup=f"[red]pipeline stopped{where}[/red]: outputs of the finished stages are kept; fix "
+            "the problem and re-run to continue")
         raise
     if dry_run:
         n = sum(o.status == "would run" for o in outcomes)
-        console.print(f"[bold]{pipeline.info.name}[/bold] (dry run): {n} stage(s) would run, "
-                      f"{len(outcomes) - n} up to date")
+        say(f"{pipeline.info.name} (dry run): {n} stage(s) would run, {len(outcomes) - n} up to date")
         return
     ran = sum(o.status == "ran" for o in outcomes)
     skipped = sum(o.status == "skipped" for o in outcomes)
-    console.print(f"[bold]{pipeline.info.name}[/bold]: {ran} stage(s) run, {skipped} up to date, "
-                  f"{time.perf_counter() - t0:.1f} s; outputs in {pipeline.output_dir}")
+    say(f"{pipeline.info.name}: {ran} stage(s) run, {skipped} up to date, {time.perf_counter() - t0:.1f} s; "
+        f"outputs in {pipeline.output_dir}")

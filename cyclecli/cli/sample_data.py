@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cyclecli.cli._common import console, progress_bar
+from cyclecli.cli._common import final_path, progress_bar, say
 from cyclecli.errors import UserInputError
 from cyclecli.sampledata.writer import DEFAULT_SEED, generate_sample_data
 
@@ -35,4 +35,6 @@ def command(out_dir: Path, seed: int, n_subjects: int, duration_s: float):
     with progress_bar("synthesising trials", total=n_subjects) as advance:
         written = generate_sample_data(out_dir, seed=seed, n_subjects=n_subjects, duration_s=duration_s,
                                        progress=advance)
-    console.print(f"[green]wrote[/green] {len(written)} files ({n_subjects} trials, CSV and C3D, truth) to {out_dir}")
+    where = final_path(out_dir)
+    say(f"wrote {len(written)} files ({n_subjects} trials, CSV and C3D, truth) to {where}",
+        markup=f"[green]wrote[/green] {len(written)} files ({n_subjects} trials, CSV and C3D, truth) to {where}")

@@ -19,7 +19,7 @@ import click
               help="Output folder.")
 def command(excitations_path, model_path, revolutions, integrator, out_dir):
     """Simulate the model for a number of revolutions; write the state history and the last revolution."""
-    from cyclecli.cli._common import console, say_wrote
+    from cyclecli.cli._common import console, say, say_wrote
     from cyclecli.io.excitations import read_excitations
     from cyclecli.io.simulation import write_simulation
     from cyclecli.model.energetics import revolution_energetics
@@ -32,19 +32,21 @@ def command(excitations_path, model_path, revolutions, integrator, out_dir):
         result = simulate(model, pattern, revolutions=revolutions, integrator=integrator)
     for i, (c, p) in enumerate(zip(result.cadence_rpm_per_revolution, result.mean_power_W_per_revolution,
                                    strict=True), start=1):
-        console.print(f"revolution {i}: cadence {c:6.1f} rpm, mean power {p:6.1f} W")
+        say(f"revolution {i}: cadence {c:6.1f} rpm, mean power {p:6.1f} W")
     colour = "green" if result.ok else "red"
-    console.print(f"status [{colour}]{result.status}[/{colour}] in {result.wall_time_s:.2f} s")
+    say(f"status {result.status} in {result.wall_time_s:.2f} s",
+        markup=f"status [{colour}]{result.status}[/{colour}] in {result.wall_time_s:.2f} s")
     energetics = None
     if result.ok:
         e = energetics = revolution_energetics(model, result)
-        steady = ("[green]steady state[/green]" if e.steady_state else
-                  f"[yellow]NOT at steady state[/yellow] (|delta KE| > {100 * e.steady_state_tolerance:g} % of "
-                  "the work per revolution)")
-        console.print(f"revolution {e.revolution}: crank power {e.crank_power_W:.1f} W, muscle power "
-                      f"{e.muscle_power_W:.1f} W (fibres {e.fiber_power_W:.1f} W), brake {e.brake_power_W:.1f} W, "
-                      f"delta KE {e.delta_kinetic_energy_J:+.2f} J = {100 * e.delta_kinetic_energy_fraction:+.2f} % "
-                      f"of the work per revolution: {steady}")
+        plain = ("steady state" if e.steady_state else
+                 f"NOT at steady state (|delta KE| > {100 * e.steady_state_tolerance:g} % of the work per revolution)")
+        steady = "[green]steady state[/green]" if e.steady_state else f"[yellow]{plain}[/yellow]"
+        line = (f"revolution {e.revolution}: crank power {e.crank_power_W:.1f} W, muscle power "
+                f"{e.muscle_power_W:.1f} W (fibres {e.fiber_power_W:.1f} W), brake {e.brake_power_W:.1f} W, "
+                f"delta KE {e.delta_kinetic_energy_J:+.2f} J = {100 * e.delta_kinetic_energy_fraction:+.2f} % "
+                "of the work per revolution: ")
+        say(line + plain, markup=line + steady)
     b = model.tables.bicycle
     fit = {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": b.crank_length_m, "source": "model"}
     paths = write_simulation(result, out_dir, pattern=pattern, model_path=model_path or DEFAULT_MODEL_FILE,

@@ -45,7 +45,9 @@ STATE_FILE_NAME = "pipeline_state.json"
 """Name of the state file (in the pipeline's output folder) that holds the hashes of every stage."""
 
 STATE_SCHEMA_VERSION = 1
-_PARTIAL_MARKER = ".cyclecli-partial.json"
+PARTIAL_MARKER = ".cyclecli-partial.json"
+"""Marker file inside ``<output>.partial/`` while a stage writes there (its input hash and key)."""
+_PARTIAL_MARKER = PARTIAL_MARKER
 
 
 @dataclasses.dataclass(frozen=True)
