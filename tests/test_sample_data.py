@@ -106,24 +106,33 @@ def test_trial_files_follow_the_design_contract(generated):
     assert c3d_doc["trial"]["trial_id"] == "S01_T1"
 
 
-def test_c3d_carries_the_same_markers_and_the_analogs(generated):
+def test_c3d_carries_the_same_analogs_and_markers_at_100_hz(generated):
+    """Neptune & Hull (1998): encoder and pedal force data at 100 Hz, in every variant; the C3D video at 100 Hz
+    (an integer analog/video ratio); its markers are the same trajectories with their own 1 mm noise."""
     ezc3d = pytest.importorskip("ezc3d")
     doc = tomllib.loads((generated / "c3d" / "S01_T1_c3d.toml").read_text())
     c = ezc3d.c3d(str(generated / "c3d" / doc["files"]["c3d"]))
     labels = c["parameters"]["POINT"]["LABELS"]["value"]
     assert list(labels) == [doc["markers"][m] for m in MARKERS]
-    assert c["parameters"]["POINT"]["RATE"]["value"][0] == 60.0
-    assert c["parameters"]["ANALOG"]["RATE"]["value"][0] == doc["trial"]["analog_rate_hz"] == 120.0
+    assert c["parameters"]["POINT"]["RATE"]["value"][0] == doc["trial"]["video_rate_hz"] == 100.0
+    assert c["parameters"]["ANALOG"]["RATE"]["value"][0] == doc["trial"]["analog_rate_hz"] == 100.0
     assert list(c["parameters"]["ANALOG"]["LABELS"]["value"]) == list(doc["analog"].values())
+    # the analogs are those of the CSV variant, sample for sample (the CSV rounds to 0.01, C3D stores float32)
+    analog = _analog(generated, "S01_T1")
+    an = c["data"]["analogs"][0]
+    assert an.shape == (4, 1000) and len(analog) == 1000
+    for k, ch in enumerate(doc["analog"].values()):
+        np.testing.assert_allclose(an[k], analog[ch], rtol=0, atol=5.1e-3)
+    # markers: the CSV's 60 Hz trajectories, interpolated to 100 Hz, within the two noises (1 mm each)
     video = pd.read_csv(generated / "S01_T1.video.csv")
     pts = c["data"]["points"]
+    t100 = np.arange(pts.shape[2]) / 100.0
+    inside = t100 <= video["time_s"].iloc[-1]
     for i, m in enumerate(MARKERS):
-        np.testing.assert_allclose(pts[0, i] / 1000.0, video[f"{m}_x"], atol=2e-5)
-        np.testing.assert_allclose(pts[1, i] / 1000.0, video[f"{m}_y"], atol=2e-5)
-    an = c["data"]["analogs"][0]
-    assert an.shape == (4, 1200)
-    i_phi = list(doc["analog"].values()).index("pedal_angle")
-    assert -40 < an[i_phi].min() < an[i_phi].max() < 25
+        for j, ax in enumerate("xy"):
+            csv_at_100 = np.interp(t100[inside], video["time_s"], video[f"{m}_{ax}"])
+            d = pts[j, i, inside] / 1000.0 - csv_at_100
+            assert abs(d.mean()) < 3e-4 and 0.8e-3 < d.std() < 2.5e-3, (m, ax, d.mean(), d.std())
 
 
 def test_cadence_and_power_from_the_raw_files(generated):

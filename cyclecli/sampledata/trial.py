@@ -4,10 +4,12 @@ The measurements imitate the instrumentation of Neptune & Hull (1998): sagittal 
 (video), and a crank encoder, a pedal encoder and a two-component pedal dynamometer (analog).
 
 Sampling
-    Video 60 Hz (a common rate of the video motion-analysis systems of the time; the paper gives no video
-    rate), analog 100 Hz (the paper's rate for the analog data). A C3D file needs an analog rate that is an
-    integer multiple of the point rate, so the C3D variant samples the same continuous trial at 120 Hz
-    (2 analog samples per video frame).
+    Analogs at 100 Hz in both variants: "The encoder and pedal force data were collected simultaneously with
+    the video data at 100 Hz" (Neptune & Hull 1998, data collection). Video: the CSV variant at 60 Hz (an
+    estimate, a common rate of the video systems of the time, kept so that the CSV trials and every number
+    derived from them do not move); the C3D variant at 100 Hz, the sentence read literally, which is also an
+    integer ratio (1 analog sample per frame) as a C3D file needs. The C3D variant shares the analogs of the
+    CSV variant sample for sample and has its own marker samples (own noise).
 Noise
     Markers: independent Gaussian, SD 1 mm per coordinate (sagittal digitisation error of the order of a
     millimetre). Pedal forces: Gaussian, SD 2 N per component. Encoders: quantised to 0.1 deg (a 3600-count
@@ -57,12 +59,20 @@ class NoiseSpec:
 
 @dataclasses.dataclass(frozen=True)
 class SamplingSpec:
-    """Sampling of the synthetic trial."""
+    """Sampling of the synthetic trial.
+
+    Neptune & Hull (1998), data collection: "The encoder and pedal force data were collected simultaneously with
+    the video data at 100 Hz". The analogs are at 100 Hz in both variants. The video rate is not stated apart
+    from that sentence: the CSV variant keeps 60 Hz (an estimate, a common rate of the video systems of the time,
+    kept so that the shipped CSV trials and every number derived from them stay as they were); the C3D variant
+    reads the sentence literally, video at 100 Hz, which is also what C3D needs (an integer number of analog
+    samples per video frame: 100 Hz analogs cannot go with 60 Hz video in one C3D file).
+    """
 
     duration_s: float = 10.0
     video_rate_hz: float = 60.0
     analog_rate_hz: float = 100.0
-    c3d_analog_rate_hz: float = 120.0
+    c3d_video_rate_hz: float = 100.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,9 +89,12 @@ class SyntheticTrial:
         Factor applied to the normal force shape to meet the rider's power (:func:`.motion.power_scale`).
     video : dict
         ``"time_s"`` (n,) and marker role -> noisy positions (n, 2), metres.
-    analog, analog_c3d : dict
+    analog : dict
         ``"time_s"`` and the channels of :data:`ANALOG_CHANNELS` (angles in deg, forces in N), at the analog
-        rate and at the C3D analog rate.
+        rate (both variants).
+    video_c3d : dict
+        Like ``video``, at the C3D video rate (its own noise draws, made after all others of the trial, so the
+        CSV variant does not depend on the C3D one).
     truth : dict
         Column name (with unit suffix) -> noise-free array (n,) at the video times.
     """
@@ -94,7 +107,7 @@ class SyntheticTrial:
     noise: NoiseSpec
     video: dict
     analog: dict
-    analog_c3d: dict
+    video_c3d: dict
     truth: dict
 
 
@@ -217,9 +230,13 @@ def synthesize_trial(rider: Rider, /, *, rng: np.random.Generator, trial_id: str
         xy = np.stack([truth[f"{point}_x_m"], truth[f"{point}_y_m"]], axis=-1)
         video[role] = xy + noise.marker_sd_m * rng.standard_normal((n, 2))
     t_an = np.arange(int(round(sampling.duration_s * sampling.analog_rate_hz))) / sampling.analog_rate_hz
-    t_c3d = np.arange(int(round(sampling.duration_s * sampling.c3d_analog_rate_hz))) / sampling.c3d_analog_rate_hz
     analog = _analog_channels(t_an, rider, scale, noise, rng)
-    analog_c3d = _analog_channels(t_c3d, rider, scale, noise, rng)
+    t_c3d = np.arange(int(round(sampling.duration_s * sampling.c3d_video_rate_hz))) / sampling.c3d_video_rate_hz
+    truth_c3d = truth_columns(t_c3d, rider=rider, segments=segments, normal_force_scale=scale)
+    video_c3d = {"time_s": t_c3d}
+    for role, point in MARKER_POINTS.items():
+        xy = np.stack([truth_c3d[f"{point}_x_m"], truth_c3d[f"{point}_y_m"]], axis=-1)
+        video_c3d[role] = xy + noise.marker_sd_m * rng.standard_normal((t_c3d.size, 2))
     return SyntheticTrial(rider=rider, trial_id=trial_id, segments=segments, normal_force_scale=scale,
                           sampling=sampling,
-                          noise=noise, video=video, analog=analog, analog_c3d=analog_c3d, truth=truth)
+                          noise=noise, video=video, analog=analog, video_c3d=video_c3d, truth=truth)
