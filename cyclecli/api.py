@@ -230,7 +230,8 @@ def process(trials, /, *, out_dir=None, config=None, **overrides) -> ProcessOutp
         timeseries[res.info.trial_id], cycles[res.info.trial_id] = processed_frames(res)
     if out_dir is not None:
         for raw, res in results:
-            written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256)
+            written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256,
+                                   events=raw.events)
     return ProcessOutput(summary=pd.DataFrame(rows), timeseries=timeseries, cycles=cycles,
                          out_dir=None if out_dir is None else Path(out_dir), paths=tuple(written))
 

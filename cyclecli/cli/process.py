@@ -89,7 +89,8 @@ def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, f
     params = config_to_dict(cfg)
     written = []
     for raw, res in results:
-        written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256)
+        written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256,
+                                   events=raw.events)
     _summary(results)
     say_wrote(*written)
 

@@ -97,7 +97,8 @@ def processed_frames(result: ProcessedTrial, /):
     return ts, cycles
 
 
-def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, input_sha256: dict) -> tuple[Path, Path]:
+def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, input_sha256: dict,
+                    events=()) -> tuple[Path, Path]:
     """Write the two processed files of a trial atomically; returns their paths.
 
     Parameters
@@ -110,11 +111,14 @@ def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, inp
         The processing configuration (``config_to_dict(ProcessConfig)``).
     input_sha256 : dict
         Input file -> SHA-256.
+    events : sequence of (context, label, time_s), optional
+        The raw trial's events (``RawTrial.events``), stored in the metadata as ``events``.
     """
     ts_path, cyc_path = output_paths(out_dir, result.info.trial_id)
     ts, cycles = processed_frames(result)
     cyc = result.cycles
     meta = {"subject": dataclasses.asdict(result.info), "parameters": parameters,
+            "events": [{"context": c, "label": lab, "time_s": float(t)} for c, lab, t in events],
             "provenance": {"input_sha256": dict(input_sha256), "cyclecli_version": __version__},
             **result.summary(),
             "cycles": {"start_time_s": cyc.start_time_s.tolist(), "end_time_s": cyc.end_time_s.tolist(),

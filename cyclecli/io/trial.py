@@ -70,6 +70,27 @@ class UnitsSpec:
     forces: Literal["N"]
 
 
+C3D_AXES = ("x", "y", "z")
+_C3D_AXIS = re.compile(r"[+-][xyz]")
+
+
+@dataclasses.dataclass(frozen=True)
+class C3DAxes:
+    """``[c3d]``: which axis of the C3D points is the sagittal x (forward) and which is y (up), with its sign.
+
+    Each value is a sign and an axis, ``"+x"``, ``"-y"``, ``"+z"``...: ``forward = "-y"`` means the riding
+    direction is the lab's negative Y. The default (``"+x"``, ``"+y"``) is the convention of docs/design.md;
+    most labs record Z up (``up = "+z"``). The third axis (lateral) is dropped.
+    """
+
+    forward: str = "+x"
+    up: str = "+y"
+
+    def index_and_sign(self) -> tuple[tuple[int, float], tuple[int, float]]:
+        """``((axis index, sign) of forward, (axis index, sign) of up)``, axis index 0/1/2 for X/Y/Z."""
+        return tuple((C3D_AXES.index(v[1]), -1.0 if v[0] == "-" else 1.0) for v in (self.forward, self.up))
+
+
 @dataclasses.dataclass(frozen=True)
 class TrialMetadata:
     """The whole metadata TOML of a raw trial."""
@@ -79,6 +100,7 @@ class TrialMetadata:
     units: UnitsSpec
     markers: MarkerMap = MarkerMap()
     analog: AnalogMap = AnalogMap()
+    c3d: C3DAxes = C3DAxes()
 
 
 MARKER_SCALE_TO_M = {"m": 1.0, "mm": 1e-3}
@@ -98,7 +120,19 @@ def read_metadata(path, /) -> TrialMetadata:
         if f.video is not None or f.analog is not None:
             raise UserInputError("give either files.c3d or files.video + files.analog, not both", path=path,
                                  key="files.c3d")
+        axes = meta.c3d
+        for key in ("forward", "up"):
+            v = getattr(axes, key)
+            if not _C3D_AXIS.fullmatch(v):
+                raise UserInputError(f"expected a sign and a C3D axis such as \"+x\", \"-y\" or \"+z\", found {v!r}",
+                                     path=path, key=f"c3d.{key}")
+        if axes.forward[1] == axes.up[1]:
+            raise UserInputError(f"forward ({axes.forward}) and up ({axes.up}) must be different axes", path=path,
+                                 key="c3d.up")
     else:
+        if "c3d" in raw:
+            raise UserInputError("the [c3d] table (axis mapping) applies to C3D trials only (files.c3d)",
+                                 path=path, key="c3d")
         for key in ("video", "analog"):
             if getattr(f, key) is None:
                 raise UserInputError("missing key (or give files.c3d)", path=path, key=f"files.{key}")
@@ -149,7 +183,7 @@ def read_trial(path, /, *, checks: TrialChecks | None = None) -> RawTrial:
     sources = {"metadata": ChannelSource(str(path), "")}
     if meta.files.c3d is not None:
         c3d_path = _existing(base / meta.files.c3d, path, "files.c3d")
-        video_time, points, analog_time, channels, rates = _read_c3d(c3d_path, meta, path)
+        video_time, points, analog_time, channels, rates, events = _read_c3d(c3d_path, meta, path)
         video_rate, analog_rate = rates
         files = [path, c3d_path]
         sources["video"] = sources["analog"] = ChannelSource(str(c3d_path), "")
@@ -158,6 +192,7 @@ def read_trial(path, /, *, checks: TrialChecks | None = None) -> RawTrial:
         for role in ANALOG_CHANNELS:
             sources[role] = ChannelSource(str(c3d_path), getattr(meta.analog, role))
     else:
+        events = ()
         video_path = _existing(base / meta.files.video, path, "files.video")
         analog_path = _existing(base / meta.files.analog, path, "files.analog")
         cols = {}
@@ -192,7 +227,7 @@ def read_trial(path, /, *, checks: TrialChecks | None = None) -> RawTrial:
     return RawTrial(info=meta.trial, video_time_s=np.asarray(video_time, dtype=float), markers=markers,
                     analog_time_s=np.asarray(analog_time, dtype=float), analog=analog_si,
                     video_rate_hz=float(video_rate), analog_rate_hz=float(analog_rate), sources=sources,
-                    input_sha256={str(f): file_sha256(f) for f in files})
+                    input_sha256={str(f): file_sha256(f) for f in files}, events=events)
 
 
 def discover_trials(paths, /) -> list[Path]:
@@ -306,15 +341,17 @@ def _read_c3d(path: Path, meta: TrialMetadata, toml: Path):
     pts = np.asarray(c["data"]["points"], dtype=float)
     ana = np.asarray(c["data"]["analogs"], dtype=float)
     points = {}
+    (i_fwd, s_fwd), (i_up, s_up) = meta.c3d.index_and_sign()
     for role in MARKERS:
         label = getattr(meta.markers, role)
         if label not in point_labels:
             raise UserInputError(f"no point labelled '{label}' (markers.{role}); found {', '.join(point_labels)}",
                                  path=path, key=label)
         i = point_labels.index(label)
-        # C3D points are 3-D; the sagittal plane of docs/design.md is X (forward), Y (up). ezc3d returns NaN
+        # C3D points are 3-D; the [c3d] table says which lab axes are the sagittal x (forward) and y (up) of
+        # docs/design.md (default X, Y): the only place the lab frame is turned into ours. ezc3d returns NaN
         # for samples whose residual is negative (invalid in the C3D standard): they become gaps
-        points[role] = pts[0:2, i, :].T.copy()
+        points[role] = np.column_stack([s_fwd * pts[i_fwd, i, :], s_up * pts[i_up, i, :]])
     channels = {}
     for role in ANALOG_CHANNELS:
         label = getattr(meta.analog, role)
@@ -328,7 +365,39 @@ def _read_c3d(path: Path, meta: TrialMetadata, toml: Path):
     for role, v in list(points.items()) + list(channels.items()):
         if np.isinf(v).any():
             raise UserInputError("infinite values", path=path, key=role)
-    return video_time, points, analog_time, channels, (point_rate, analog_rate)
+    first_frame = int(c["header"]["points"].get("first_frame", 0))
+    events = _c3d_events(params, path, offset_s=first_frame / point_rate)
+    return video_time, points, analog_time, channels, (point_rate, analog_rate), events
+
+
+def _c3d_events(params: dict, path: Path, *, offset_s: float) -> tuple:
+    """``(context, label, time_s)`` of every event of the C3D ``EVENT`` group (empty when it has none).
+
+    ``EVENT:TIMES`` holds (minutes, seconds) from the start of the capture; ``time_s`` is on the trial's time
+    axis, which starts at the first stored frame (``offset_s`` = first frame / point rate). Events are passed
+    through to the processed files' metadata; cyclecli itself cuts cycles from the crank angle, not from events.
+    """
+    group = params.get("EVENT")
+    if not group or "TIMES" not in group:
+        return ()
+    times = np.asarray(group["TIMES"]["value"], dtype=float)
+    if times.size == 0:
+        return ()
+    if times.ndim != 2 or times.shape[0] != 2:
+        raise UserInputError(f"EVENT:TIMES has shape {times.shape}; expected (2, n) minutes and seconds", path=path,
+                             key="EVENT:TIMES")
+    n = times.shape[1]
+    labels = [str(v).strip() for v in np.ravel(group.get("LABELS", {}).get("value", []))]
+    contexts = [str(v).strip() for v in np.ravel(group.get("CONTEXTS", {}).get("value", []))]
+    used = group.get("USED", {}).get("value", [n])
+    n = min(n, int(np.ravel(used)[0]) if np.size(used) else n)
+    out = []
+    for k in range(n):
+        t = 60.0 * times[0, k] + times[1, k] - offset_s
+        if not np.isfinite(t):
+            raise UserInputError(f"event {k + 1} has a non-finite time", path=path, key="EVENT:TIMES")
+        out.append((contexts[k] if k < len(contexts) else "", labels[k] if k < len(labels) else "", float(t)))
+    return tuple(sorted(out, key=lambda e: e[2]))
 
 
 # --- checks ----------------------------------------------------------------------------------------------------

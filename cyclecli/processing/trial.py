@@ -108,6 +108,9 @@ class RawTrial:
         Role -> file and column/label, plus ``"metadata"`` (the TOML), ``"video"`` and ``"analog"`` (the files).
     input_sha256 : dict of str -> str
         Input file path -> SHA-256, for provenance.
+    events : tuple of (str, str, float)
+        ``(context, label, time_s)`` of the events recorded with the trial (C3D ``EVENT`` group), passed through
+        to the outputs; empty for CSV and Parquet trials.
     """
 
     info: TrialInfo
@@ -119,6 +122,7 @@ class RawTrial:
     analog_rate_hz: float
     sources: dict = dataclasses.field(default_factory=dict)
     input_sha256: dict = dataclasses.field(default_factory=dict)
+    events: tuple = ()
 
     def source(self, role: str) -> ChannelSource:
         """File and column/label of a channel role (or of ``"metadata"``, ``"video"``, ``"analog"``)."""
