@@ -1,8 +1,9 @@
 """Files shipped inside the package: the sample data, the pipeline files and the example excitations.
 
-In a source checkout ``cyclecli/bundled/sample_data`` and ``cyclecli/bundled/pipelines`` are symbolic links to
-the repository's ``sample_data/`` and ``pipelines/``; building a wheel copies their content into the package, so
-a non-editable install (``pip install .``) has them too (``cyclecli quickstart`` copies them out).
+In a source checkout ``cyclecli/bundled/sample_data``, ``cyclecli/bundled/pipelines`` and ``cyclecli/bundled/docs``
+are symbolic links to the repository's ``sample_data/``, ``pipelines/`` and ``docs/``; building a wheel copies
+their content into the package, so a non-editable install (``pip install .``) has them too (``cyclecli
+quickstart`` copies them out).
 """
 
 from __future__ import annotations
@@ -20,6 +21,11 @@ def sample_data_dir() -> Path:
 def pipelines_dir() -> Path:
     """Folder of the shipped pipeline files (``quickstart.toml``, ``neptune_hull_1998.toml``)."""
     return _BUNDLED / "pipelines"
+
+
+def docs_dir() -> Path:
+    """Folder of the documents (``docs/*.md``) that the ``--help`` texts name."""
+    return _BUNDLED / "docs"
 
 
 def example_excitations() -> Path:

@@ -25,6 +25,7 @@ COMMANDS = {
     "optimize": ("cyclecli.cli.optimize", "Find muscle excitations that track the targets (J1..J7)."),
     "report": ("cyclecli.cli.report", "Table 2 and Figures 3-5 from optimisation results."),
     "run": ("cyclecli.cli.run", "Run a whole pipeline from a TOML file."),
+    "quickstart": ("cyclecli.cli.quickstart", "Copy the sample data and quickstart pipeline to a folder, run it."),
 }
 
 
@@ -80,7 +81,9 @@ def cli(ctx, verbose, quiet, log_file):
 
     Re-creates Neptune & Hull (1998), J Biomech Eng 120:334. Stages: sample-data -> process ->
     inverse-dynamics -> optimize (simulate) -> report; `run` executes a pipeline TOML. The logging options
-    -v, -q and --log-file are accepted here and after every command.
+    -v, -q and --log-file are accepted here and after every command. The documents named in the help texts
+    (docs/*.md) are in the source tree, in the installed package (cyclecli/bundled/docs) and in every folder
+    made by `cyclecli quickstart`.
     """
     from cyclecli.cli._common import configure_logging
 

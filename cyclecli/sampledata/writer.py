@@ -274,7 +274,9 @@ def readme_text(*, seed: int, n_subjects: int, duration_s: float, trials) -> str
         cad = float(np.mean(tr.truth["crank_angular_velocity_rad_s"]) * 60 / (2 * np.pi))
         lines.append(f"| {tr.trial_id} | {r.height_m:.3f} | {r.mass_kg:.1f} | {cad:.2f} | "
                      f"{np.mean(tr.truth['crank_power_W']):.1f} |")
-    lines.append("")
+    lines += ["", "Licence: the data are synthetic (no human subjects) and distributed under cyclecli's MIT licence; "
+              "the EMG timing numbers are quoted from (or marked as estimates of) the publications in their "
+              "`source` column.", ""]
     return "\n".join(lines)
 
 
