@@ -25,6 +25,7 @@ COMMANDS = {
     "optimize": ("cyclecli.cli.optimize", "Find muscle excitations that track the targets (J1..J7)."),
     "report": ("cyclecli.cli.report", "Table 2 and Figures 3-5 from optimisation results."),
     "run": ("cyclecli.cli.run", "Run a whole pipeline from a TOML file."),
+    "export-opensim": ("cyclecli.cli.export_opensim", "The model and a result as OpenSim .osim/.sto/.mot files."),
     "quickstart": ("cyclecli.cli.quickstart", "Copy the sample data and quickstart pipeline to a folder, run it."),
 }
 
