@@ -5,8 +5,10 @@
 Needs the ``opensim`` extra. Exports the shipped model (``leg_model_xml``), evaluates the 15 right-leg actuators
 (force-weighted gait2392 components) at random postures over the polynomials' fitted cycling range in OpenSim,
 with cyclecli's exact path code and with cyclecli's compiled polynomials (what the simulation uses), and prints
-the largest differences and the wall time of each route in the same run. Not yet compared: a forward
-simulation (the exported model has no crank, pedals or foot-pedal constraints yet, docs/model.md).
+the largest differences and the wall time of each route in the same run. Forward
+simulation: then ``--forward`` runs cyclecli's 4 revolutions of the example excitations and OpenSim's
+integration of the 4th from cyclecli's state and excitations, and prints the RMS differences and both wall times
+(same process, one after the other).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--postures", type=int, default=50)
     ap.add_argument("--seed", type=int, default=14)
+    ap.add_argument("--forward", action="store_true", help="also compare a forward simulation of one revolution")
+    ap.add_argument("--accuracy", type=float, default=1e-6, help="OpenSim integrator accuracy (--forward)")
     args = ap.parse_args()
     import opensim as osim
 
@@ -39,7 +43,7 @@ def main() -> None:
     names, weights = component_names(geo), geo.weights
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "bicycle_rider.osim"
-        f.write_text(leg_model_xml(model))
+        f.write_text(leg_model_xml(model, bicycle=False))  # moment arms with the other coordinates free
         m = osim.Model(str(f))
         s = m.initSystem()
     cs, muscles = m.getCoordinateSet(), m.getMuscles()
@@ -75,6 +79,22 @@ def main() -> None:
     print(f"wall time: OpenSim {t_os * 1e3:.1f} ms (length + 3 moment arms of 25 components), cyclecli exact paths "
           f"(numpy) {t_ex * 1e3:.1f} ms, cyclecli polynomial (numba) {t_po * 1e3:.3f} ms; "
           f"OpenSim / polynomial = {t_os / t_po:.0f}x")
+    if args.forward:
+        from cyclecli.io.excitations import read_excitations
+        from cyclecli.io.opensim_forward import compare_one_revolution
+        from cyclecli.resources import example_excitations
+
+        c = compare_one_revolution(model, read_excitations(example_excitations()), revolution=4,
+                                   accuracy=args.accuracy)
+        print(f"forward, 4th revolution of the example excitations ({c.time_s[-1]:.3f} s, OpenSim accuracy "
+              f"{args.accuracy:g}), RMS differences OpenSim - cyclecli:")
+        for k, v in c.rms.items():
+            if k != "muscle_force_N_by_actuator":
+                print(f"  {k:24s} {v:.4g}")
+        worst = sorted(c.rms["muscle_force_N_by_actuator"].items(), key=lambda kv: -kv[1])[:6]
+        print("  largest muscle-force RMS (N): " + ", ".join(f"{n} {v:.1f}" for n, v in worst))
+        print(f"wall time of the revolution: OpenSim {c.opensim_wall_s:.2f} s, cyclecli {c.cyclecli_wall_s * 1e3:.1f} "
+              f"ms; ratio {c.opensim_wall_s / c.cyclecli_wall_s:.0f}x")
 
 
 if __name__ == "__main__":

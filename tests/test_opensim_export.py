@@ -105,7 +105,7 @@ def _opensim_lengths(osim, model_file, q, names, weights, *, scale=1.0):
     for k in range(q.shape[0]):
         coords[0].setValue(s, float(q[k, 0]), False)
         coords[1].setValue(s, float(-q[k, 1]), False)
-        coords[2].setValue(s, float(q[k, 2]), True)
+        coords[2].setValue(s, float(q[k, 2]), False)  # no assembly: the feet-on-pedals constraints stay open
         m.realizePosition(s)
         for i, (comps, w) in enumerate(zip(names, weights, strict=True)):
             for c, wi in zip(comps, w, strict=True):
@@ -130,8 +130,14 @@ def test_opensim_loads_the_model_and_agrees_with_cyclecli(osim, exported):
     rng = np.random.default_rng(14)
     lo, hi = geo.fit_range_rad[:, 0], geo.fit_range_rad[:, 1]
     q = lo + (hi - lo) * rng.random((N_POSTURES, 3))
-    L_os, R_os = _opensim_lengths(osim, exported / "osim" / "bicycle_rider.osim", q, component_names(geo),
-                                  geo.weights)
+    # moment arms about one coordinate are defined with the others free: on the legs alone (in the exported
+    # bicycle the feet-on-pedals constraints couple the coordinates, and OpenSim's moment arm follows them)
+    legs = exported / "legs.osim"
+    legs.write_text(leg_model_xml(model, bicycle=False))
+    L_os, R_os = _opensim_lengths(osim, legs, q, component_names(geo), geo.weights)
+    L_bike, _ = _opensim_lengths(osim, exported / "osim" / "bicycle_rider.osim", q, component_names(geo),
+                                 geo.weights)
+    np.testing.assert_allclose(L_bike, L_os, rtol=0, atol=1e-12)
     L_ex, R_ex = geo.exact_lengths_and_moment_arms(q, scale=scale)
     L_po, R_po = geo.lengths_and_moment_arms(q, scale=scale)
     assert np.abs(L_os - L_ex).max() < 1e-9 and np.abs(R_os - R_ex).max() < 1e-9  # well inside 0.1 mm
@@ -154,7 +160,7 @@ def test_opensim_export_reproduces_opensims_own_gait2392_numbers(osim, reference
     geo = load_muscle_geometry(model.muscle_file)
     axis = json.loads(geo.source.read_text())["skeleton"]["ankle_axis_gait2392"]
     f = tmp_path / "gait2392_axis.osim"
-    f.write_text(leg_model_xml(model, ankle_axis=axis))
+    f.write_text(leg_model_xml(model, ankle_axis=axis, bicycle=False))
     ref = pd.read_csv(reference_dir / "geometry" / "reference_moment_arms.csv")
     keys = ["hip_flexion_deg", "knee_flexion_deg", "ankle_angle_deg"]
     grid = ref[ref["sweep"] == "grid"].drop_duplicates([*keys, "muscle"]).set_index([*keys, "muscle"])
@@ -171,3 +177,53 @@ def test_opensim_export_reproduces_opensims_own_gait2392_numbers(osim, reference
             r_ref = np.array([rec["ma_hip_flexion_m"], -rec["ma_knee_angle_m"], rec["ma_ankle_angle_m"]])
             worst_r = max(worst_r, float(np.abs(R_os[k, i] - r_ref).max()))
     assert worst_l < 1e-7 and worst_r < 1e-7, (worst_l, worst_r)
+
+
+def test_opensim_bicycle_geometry_closes_cyclecli_loops(osim, tmp_path):
+    """At cyclecli's states, the exported crank, pelvis and legs put each foot's spindle on its crank arm."""
+    from cyclecli.api import simulate
+    from cyclecli.io.opensim import _leg_angles
+
+    model = load_model()
+    f = tmp_path / "b.osim"
+    f.write_text(leg_model_xml(model))
+    m = osim.Model(str(f))
+    s = m.initSystem()
+    cs = m.getCoordinateSet()
+    h = simulate(example_excitations(), revolutions=1).result.history
+    r = model.crank_length_m
+    spindle = osim.Vec3(*model.tables.bicycle.pedal_spindle_in_foot_m, 0.0)
+    worst = 0.0
+    for k in range(0, len(h["theta"]), 53):
+        th = float(h["theta"][k])
+        cs.get("crank_angle").setValue(s, -th, False)
+        for side, dth, phi in (("r", 0.0, h["phi_R"][k]), ("l", np.pi, h["phi_L"][k])):
+            z = _leg_angles(model, np.array([th + dth]), np.array([phi]))[0]
+            cs.get(f"hip_flexion_{side}").setValue(s, float(z[0]), False)
+            cs.get(f"knee_angle_{side}").setValue(s, float(-z[1]), False)
+            cs.get(f"ankle_angle_{side}").setValue(s, float(z[2]), False)
+        m.realizePosition(s)
+        for side, arm in (("r", r), ("l", -r)):
+            a = m.getBodySet().get(f"talus_{side}").findStationLocationInGround(s, spindle)
+            b = m.getBodySet().get("crank").findStationLocationInGround(s, osim.Vec3(0.0, arm, 0.0))
+            worst = max(worst, abs(a.get(0) - b.get(0)), abs(a.get(1) - b.get(1)))
+        ankle = m.getBodySet().get("talus_r").getPositionInGround(s)
+        assert abs(ankle.get(0) - h["ankle_pos_x"][k]) < 1e-12 and abs(ankle.get(1) - h["ankle_pos_y"][k]) < 1e-12
+    assert worst < 1e-12
+
+
+def test_opensim_forward_simulation_follows_cyclecli(osim):
+    """OpenSim integrates the exported model through cyclecli's 4th revolution from cyclecli's state, driven by
+    cyclecli's excitations. Bounds: a few times the differences measured (docs/model.md), which come from the
+    polynomial vs exact paths, the lumped actuators' components and the curves sampled into splines."""
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.io.opensim_forward import compare_one_revolution
+
+    c = compare_one_revolution(load_model(), read_excitations(example_excitations()), revolution=4)
+    assert c.time_s[-1] > 0.6
+    assert c.rms["crank_angle_deg"] < 0.1 and c.rms["cadence_rpm"] < 0.1
+    for q in ("hip_flexion_deg", "knee_flexion_deg"):
+        assert c.rms[q] < 3.0, (q, c.rms[q])
+    assert c.rms["ankle_dorsiflexion_deg"] < 8.0
+    assert c.rms["muscle_force_N"] < 80.0
+    assert c.opensim_wall_s > 0 and c.cyclecli_wall_s > 0

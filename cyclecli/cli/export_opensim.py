@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from cyclecli.cli._common import say, say_wrote
+from cyclecli.cli._common import say_wrote
 from cyclecli.errors import UserInputError
 
 logger = logging.getLogger(__name__)
@@ -61,9 +61,9 @@ def command(result_dir, out_dir, model_path, integrator):
     """Write the model and, for a RESULT_DIR of `simulate` or `optimize`, its motion as OpenSim files.
 
     The motion is simulated again from the result's excitations (the simulation is deterministic; the export
-    refuses a result that the model does not reproduce). The model file holds the legs, joints and the 30
-    musculotendon actuators on their Delp/gait2392 paths (docs/model.md, OpenSim export); the crank, pedals,
-    foot-pedal constraints and crank load are not in it yet.
+    refuses a result that the model does not reproduce). The model file holds the bicycle and rider: segments,
+    the Delp knee, the 30 actuators on their gait2392 paths as Schutte muscles, the crank with the feet held on
+    the pedal spindles, the crank load (docs/model.md, OpenSim export).
     """
     from cyclecli.io.atomic import write_text_atomic
     from cyclecli.io.opensim import leg_model_xml, result_storages, write_storage
@@ -74,7 +74,7 @@ def command(result_dir, out_dir, model_path, integrator):
         raise UserInputError("exists and is not a folder", path=out_dir, key="--out")
     inputs = _result_inputs(result_dir, model_path) if result_dir is not None else None
     model = load_model(inputs[2] if inputs else model_path)
-    tables = {}
+    tables, magnitudes = {}, None
     if inputs is not None:
         pattern, revolutions, _, (what, expected) = inputs
         result = simulate(model, pattern, revolutions=revolutions, integrator=integrator)
@@ -86,10 +86,14 @@ def command(result_dir, out_dir, model_path, integrator):
                                  f"{expected:.6f} rpm in the result); give the --model / --integrator it was made "
                                  "with", path=result_dir)
         tables = result_storages(result, model)
+        from cyclecli.conventions import EXCITATION_GROUPS
+        from cyclecli.model.musclegeometry import MUSCLE_GROUPS
+
+        # the muscles' activation constants make OpenSim's activation law NH98 eq. 2 for this pattern
+        magnitudes = [pattern.magnitude[EXCITATION_GROUPS.index(g)] for g in MUSCLE_GROUPS]
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = [write_text_atomic(out_dir / "bicycle_rider.osim", leg_model_xml(model))]
+    written = [write_text_atomic(out_dir / "bicycle_rider.osim",
+                                 leg_model_xml(model, excitation_magnitudes=magnitudes))]
     for name, (columns, header, in_degrees) in tables.items():
         written.append(write_storage(out_dir / name, columns, name=header, in_degrees=in_degrees))
-    say("note: bicycle_rider.osim holds the legs and muscles; the crank, pedals, foot-pedal constraints and the "
-        "crank load are not exported yet (docs/model.md)")
     say_wrote(*written)

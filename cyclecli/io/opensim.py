@@ -17,14 +17,22 @@ parameter set or curve family in the data file is exported as it is:
   optimal fibre length, tendon slack length and pennation; the normalised force-length, passive and tendon
   curves are cyclecli's (:class:`cyclecli.model.muscle.HillCurves`) sampled into SIMM splines.
 
+* the bicycle: the pelvis welded at the model's seated fit (hip position and pelvis tilt), cyclecli's
+  Dempster/Winter femur, tibia and foot (mass, centre of mass, inertia), the crank (``crank_angle``, counter-
+  clockwise positive, = -theta) with cyclecli's crank inertia (arms, load-equivalent inertia, pedal masses at
+  the spindles), each foot's pedal spindle held on its crank arm's spindle axis (``PointOnLineConstraint``: the
+  foot is fixed to the pedal and the pedal turns on the spindle), the constant-power crank load with bearing
+  friction, the joint damping and the passive knee and ankle stops, all as ``ExpressionBasedCoordinateForce``.
+
 The left leg is the right leg mirrored through the sagittal plane (z -> -z), which leaves every length and
 moment arm unchanged.
 
-Departures from cyclecli's model (documented in docs/model.md): an actuator made of several gait2392 components
-is one Hill element on the force-weighted mean length in cyclecli, several Hill elements here (lengths and
-moment arms combine to cyclecli's exactly, forces only approximately); Schutte's activation dynamics and
-force-velocity curve are OpenSim's, not eq. 2 of Neptune & Hull (1998). Not (yet) in the file: the crank, the
-pedals, the foot-pedal constraints and the crank load (``export-opensim`` says so).
+Departures from cyclecli's model (documented in docs/model.md): a lumped actuator (gluteus maximus, adductor
+magnus, medial hamstrings, other plantarflexors, gastrocnemius) is one Hill element on the force-weighted mean
+path in cyclecli, and its gait2392 components as separate Hill elements here (lengths and moment arms combine to
+cyclecli's exactly, forces only approximately); OpenSim uses the exact paths where cyclecli's simulation uses
+polynomial fits of them (0.3 mm); Schutte's activation law equals NH98 eq. 2 only for block excitations of the
+magnitudes given (:func:`schutte_activation_constants`).
 
 Storage files (``write_storage``): OpenSim's tab-separated "Storage" format, version 1, with ``inDegrees``.
 
@@ -37,6 +45,7 @@ Schutte LM, Rodgers MM, Zajac FE, Glaser RM (1993) IEEE Trans Rehabil Eng 1:109-
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from xml.sax.saxutils import escape
@@ -76,11 +85,18 @@ def _mirror(p, side: str) -> np.ndarray:
     return p
 
 
-def _body(name: str, mass: float) -> str:
-    m = max(mass, 1e-3)
-    i = 0.01 * m
-    return (f'<Body name="{name}"><mass>{m!r}</mass><mass_center>0 0 0</mass_center>'
+def _body(name: str, mass: float, com=(0.0, 0.0, 0.0), izz: float | None = None) -> str:
+    m = max(float(mass), MASSLESS_KG)
+    i = 0.01 * m if izz is None else max(float(izz), MASSLESS_KG)
+    # planar motion: only Izz matters; Ixx = Iyy = Izz keeps the tensor valid
+    return (f'<Body name="{name}"><mass>{m!r}</mass><mass_center>{_v(com)}</mass_center>'
             f"<inertia>{i!r} {i!r} {i!r} 0 0 0</inertia></Body>")
+
+
+MASSLESS_KG = 1e-4
+"""Mass (kg) and inertia (kg m^2) given to bodies that carry none in cyclecli (calcaneus and toes, which move
+with the talus; the pedals, whose mass cyclecli puts at the spindles in the crank inertia): Simbody needs a
+positive mass; 0.1 g changes the dynamics by < 1e-5 of the leg's."""
 
 
 def _offset_frames(parent: str, child: str, translation) -> str:
@@ -216,7 +232,116 @@ def _ankle(side: str, skeleton, scale: float, axis) -> str:
             "</CustomJoint>")
 
 
-def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=(0.0, 0.0, 1.0)) -> str:
+def _expression_force(name: str, coordinate: str, expression: str) -> str:
+    return (f'<ExpressionBasedCoordinateForce name="{name}"><coordinate>{coordinate}</coordinate>'
+            f"<expression>{escape(expression)}</expression></ExpressionBasedCoordinateForce>")
+
+
+def _bicycle_parts(model, side_offsets):
+    """Crank, pedals, foot-pedal welds, crank load, joint damping and stops (cyclecli's, see module docstring)."""
+    from cyclecli.model.crankload import rpm_to_rad_s
+
+    t = model.tables
+    b, c, f, jl = t.bicycle, t.crank_load, t.friction, t.joint_limits
+    r = float(b.crank_length_m)
+    bodies = [_body("crank", 0.0, izz=model.crank_inertia_kgm2)]
+    joints = [('<PinJoint name="crank"><socket_parent_frame>ground_offset</socket_parent_frame>'
+               "<socket_child_frame>crank_offset</socket_child_frame>"
+               '<coordinates><Coordinate name="crank_angle"><default_value>0</default_value>'
+               "<range>-1000 1000</range><clamped>false</clamped></Coordinate></coordinates><frames>"
+               '<PhysicalOffsetFrame name="ground_offset"><socket_parent>/ground</socket_parent>'
+               "<translation>0 0 0</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame>"
+               '<PhysicalOffsetFrame name="crank_offset"><socket_parent>/bodyset/crank</socket_parent>'
+               "<translation>0 0 0</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame>"
+               "</frames></PinJoint>")]
+    constraints, forces = [], []
+    sx, sy = (float(v) for v in b.pedal_spindle_in_foot_m)
+    for side, arm in (("r", r), ("l", -r)):
+        z = float(side_offsets[side])
+        # the foot is fixed to the pedal and the pedal (massless; its mass is at the spindle in the crank
+        # inertia, as cyclecli) turns on the spindle: the spindle point of the foot lies on the spindle axis of
+        # the crank arm. A point-on-line constraint is exactly the two planar equations (a weld or point
+        # constraint would add redundant out-of-plane equations that OpenSim's assembler rejects); the pedal
+        # angle is the foot angle plus pedal_to_foot_angle
+        constraints.append(
+            f'<PointOnLineConstraint name="foot_on_pedal_{side}"><socket_line_body>/bodyset/crank</socket_line_body>'
+            f"<socket_follower_body>/bodyset/talus_{side}</socket_follower_body>"
+            f"<line_direction_vec>0 0 1</line_direction_vec><point_on_line>0 {arm!r} {z!r}</point_on_line>"
+            f"<point_on_follower>{sx!r} {sy!r} 0</point_on_follower></PointOnLineConstraint>")
+        for _joint, coord, damping in (("hip", "hip_flexion", f.hip_damping_Nms_per_rad),
+                                      ("knee", "knee_angle", f.knee_damping_Nms_per_rad),
+                                      ("ankle", "ankle_angle", f.ankle_damping_Nms_per_rad)):
+            forces.append(_expression_force(f"damping_{coord}_{side}", f"{coord}_{side}", f"-{damping!r}*qdot"))
+        lim, k = math.radians(jl.knee_extension_limit_deg), jl.knee_extension_stiffness_Nm_per_rad2
+        # knee_angle = -knee_flexion: the stop acts above -limit and pushes towards flexion (negative)
+        forces.append(_expression_force(f"knee_extension_stop_{side}", f"knee_angle_{side}",
+                                        f"-{k!r}*step(q+{lim!r})*(q+{lim!r})^2"))
+        lo, hi = math.radians(jl.ankle_plantarflexion_limit_deg), math.radians(jl.ankle_dorsiflexion_limit_deg)
+        ka = jl.ankle_stiffness_Nm_per_rad2
+        forces.append(_expression_force(f"ankle_stops_{side}", f"ankle_angle_{side}",
+                                        f"{ka!r}*step({lo!r}-q)*({lo!r}-q)^2-{ka!r}*step(q-{hi!r})*(q-{hi!r})^2"))
+    # crank load: crank_angle = -theta (OpenSim counter-clockwise), omega = -qdot; the brake resists pedaling
+    w_min = rpm_to_rad_s(c.min_cadence_rpm)
+    power = float(c.target_power_W) if c.mode.value == "constant_power" else None
+    if power is None:
+        raise ValueError(f"crank load mode {c.mode.value!r} is not exported (only constant_power)")
+    load = (f"{c.bearing_damping_Nms_per_rad!r}*(-qdot)+step(-qdot-{w_min!r})*{power!r}/max(-qdot,{w_min!r})"
+            f"+step({w_min!r}+qdot)*{power!r}*(-qdot)/{w_min * w_min!r}")
+    forces.append(_expression_force("crank_load", "crank_angle", load))
+    return bodies, joints, constraints, forces
+
+
+def component_fibres(muscles, i: int, comps, component_params: dict, /) -> list[tuple[float, float, float]]:
+    """Optimal fibre length, tendon slack length (m) and pennation (rad) of each gait2392 component of actuator i.
+
+    A single-component actuator keeps the actuator's values (:class:`MuscleSet`). The components of a lumped
+    actuator keep their own (Delp 1990) proportions, rescaled so that their force-weighted means are the
+    actuator's values: with the shipped data (actuators lumped from those components) this is exactly Delp's
+    component values, and a replaced parameter set (e.g. NH98 Table 1) moves all components with it. Each
+    component then has its own tendon slack length for its own path, so its tendon is not left stretched or
+    slack by the difference between its path and the weighted mean path.
+    """
+    lopt_a = float(muscles.optimal_fiber_length_m[i])
+    lts_a = float(muscles.tendon_slack_length_m[i])
+    penn_a = float(muscles.pennation_at_optimal_rad[i])
+    if len(comps) == 1 or not all(p.name in component_params for p in comps):
+        return [(lopt_a, lts_a, penn_a)] * len(comps)
+    rec = [component_params[p.name] for p in comps]
+    f = np.array([r["peak_isometric_force_N"] for r in rec], dtype=float)
+    w = f / f.sum()
+    lo = np.array([r["optimal_fiber_length_m"] for r in rec], dtype=float)
+    ls = np.array([r["tendon_slack_length_m"] for r in rec], dtype=float)
+    pe = np.radians([r["pennation_at_optimal_deg"] for r in rec])
+    lo *= lopt_a / float(w @ lo)
+    ls *= lts_a / float(w @ ls)
+    pe = pe * (penn_a / float(w @ pe)) if float(w @ pe) > 0 else np.full(len(rec), penn_a)
+    return [(float(a), float(b), float(c)) for a, b, c in zip(lo, ls, pe, strict=True)]
+
+
+SCHUTTE_TIME_SCALE_S = 0.1
+"""``time_scale`` of the exported Schutte muscles. In OpenSim's ``Schutte1993Muscle_Deprecated`` it normalises
+both the activation rate and the fibre velocity; with ``max_contraction_velocity`` = 10 l_o/s, 0.1 s makes
+OpenSim's fibre velocity equal cyclecli's at the same state (checked numerically against OpenSim 4.6: 1 s gives a
+tenth of it)."""
+
+
+def schutte_activation_constants(tau_act_s: float, tau_deact_s: float, magnitude: float, /) -> tuple:
+    """``(time_scale, activation1, activation2)`` of OpenSim's Schutte muscle for NH98 eq. 2.
+
+    OpenSim's ``Schutte1993Muscle_Deprecated`` integrates ``da/dt = (u - a)(activation1 u + activation2) /
+    time_scale`` (checked numerically against OpenSim 4.6); NH98 eq. 2 is ``da/dt = (u - a)/tau`` with
+    ``tau_act`` while ``u > a`` and ``tau_deact`` otherwise. With ``activation2 = time_scale/tau_deact`` and
+    ``activation1 = time_scale (1/tau_act - 1/tau_deact) / magnitude`` the two are identical for a block
+    excitation that switches between 0 and ``magnitude`` (cyclecli's excitations): deactivation at ``u = 0``,
+    activation at ``u = magnitude > a``. For other excitations they differ in between.
+    """
+    ts = SCHUTTE_TIME_SCALE_S
+    m = max(float(magnitude), 1e-3)
+    return ts, ts * (1.0 / tau_act_s - 1.0 / tau_deact_s) / m, ts / tau_deact_s
+
+
+def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=(0.0, 0.0, 1.0),
+                  bicycle: bool = True, excitation_magnitudes=None) -> str:
     """The ``.osim`` XML of the rider's two legs and their 30 actuators (see the module docstring).
 
     Parameters
@@ -229,6 +354,14 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
         Ankle axis in the tibia frame (right leg). Default z, as cyclecli's leg; the oblique Delp axis
         (``skeleton.ankle_axis_gait2392`` of the data file) gives gait2392's leg, for validation against OpenSim's
         own reference numbers.
+    bicycle : bool
+        Place the pelvis at the model's seated fit and add cyclecli's segment inertias, the crank, the pedals,
+        the foot-pedal welds, the crank load, the joint damping and stops (default); False gives the legs
+        alone with the pelvis at the origin and gait2392 masses.
+    excitation_magnitudes : array_like, shape (15,), optional
+        Block-excitation magnitude of each actuator (right leg order; the left leg is the same): sets the
+        Schutte activation constants so that OpenSim's activation dynamics equal NH98 eq. 2 for that pattern
+        (:func:`schutte_activation_constants`). Default 1 (exact for full excitation).
 
     Returns
     -------
@@ -240,20 +373,44 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
     scale = float(model.tables.rider.geometry_scale)
     geometry = load_muscle_geometry(model.muscle_file)
     muscles = MuscleSet.neptune_hull_1998(geometry_scale=scale, path=model.muscle_file)
-    curves = _curves_xml(HillCurves.neptune_hull_1998())
+    hill = HillCurves.neptune_hull_1998()
+    curves = f"<damping>{float(hill.damping_norm)!r}</damping>" + _curves_xml(hill)
     sk = geometry.skeleton
+    hip = scale * np.asarray(sk.hip_in_pelvis_m, dtype=float)
+    if bicycle:
+        # hip joint centre at (hip_x, hip_y) from the crank centre, pelvis turned by pelvis_angle (kinematics.py);
+        # each leg's crank arm and pedal in the plane of its hip (z of the femoral head)
+        b = model.tables.bicycle
+        pa = math.radians(b.pelvis_angle_deg)
+        rot = np.array([[math.cos(pa), -math.sin(pa)], [math.sin(pa), math.cos(pa)]])
+        origin = np.array([b.hip_x_m, b.hip_y_m]) - rot @ hip[:2]
+        pelvis_pose = (f"<translation>{float(origin[0])!r} {float(origin[1])!r} 0</translation>"
+                       f"<orientation>0 0 {pa!r}</orientation>")
+        extra = _bicycle_parts(model, {"r": float(hip[2]), "l": -float(hip[2])})
+    else:
+        pelvis_pose = "<translation>0 0 0</translation><orientation>0 0 0</orientation>"
+        extra = ([], [], [], [])
     bodies = [_body("pelvis", _BODY_MASS_KG["pelvis"])]
     joints = ['<WeldJoint name="ground_pelvis"><socket_parent_frame>ground_offset</socket_parent_frame>'
               "<socket_child_frame>pelvis_offset</socket_child_frame><frames>"
               '<PhysicalOffsetFrame name="ground_offset"><socket_parent>/ground</socket_parent>'
-              "<translation>0 0 0</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame>"
+              f"{pelvis_pose}</PhysicalOffsetFrame>"
               '<PhysicalOffsetFrame name="pelvis_offset"><socket_parent>/bodyset/pelvis</socket_parent>'
               "<translation>0 0 0</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame>"
               "</frames></WeldJoint>"]
     forces = []
+    component_params = json.loads(Path(geometry.source).read_text(encoding="utf-8")).get("component_parameters", {})
+    act = model.tables.activation
+    mags = np.ones(len(geometry.paths)) if excitation_magnitudes is None else np.asarray(excitation_magnitudes, float)
     for side in SIDES:
-        for b in ("femur", "tibia", "talus", "calcn", "toes"):
-            bodies.append(_body(f"{b}_{side}", _BODY_MASS_KG[b]))
+        for k, seg in enumerate(("femur", "tibia", "talus", "calcn", "toes")):
+            if not bicycle:
+                bodies.append(_body(f"{seg}_{side}", _BODY_MASS_KG[seg]))
+            elif k < 3:  # cyclecli's femur, tibia and foot (the foot is the talus frame, kinematics.py)
+                com = (*model.com_local[k], 0.0)
+                bodies.append(_body(f"{seg}_{side}", model.mass_kg[k], com, model.inertia_kgm2[k]))
+            else:
+                bodies.append(_body(f"{seg}_{side}", 0.0))
         joints.append(_pin(f"hip_{side}", "pelvis", f"femur_{side}", scale * _mirror(sk.hip_in_pelvis_m, side),
                            f"hip_flexion_{side}", "hip_flexion"))
         joints.append(_knee(side, sk, scale))
@@ -263,26 +420,37 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
         joints.append(_weld(f"mtp_{side}", f"calcn_{side}", f"toes_{side}", scale * _mirror(sk.toes_in_calcn_m, side)))
         for i, (comps, weights) in enumerate(zip(geometry.paths, geometry.weights, strict=True)):
             f0 = float(muscles.peak_isometric_force_N[i])
-            for path, w in zip(comps, weights, strict=True):
+            ts, a1, a2 = schutte_activation_constants(act.tau_act_s, act.tau_deact_s, mags[i])
+            dyn = (f"<time_scale>{ts!r}</time_scale><activation1>{a1!r}</activation1>"
+                   f"<activation2>{a2!r}</activation2>"
+                   f"<max_contraction_velocity>{float(muscles.max_contraction_velocity_Lopt_per_s)!r}"
+                   "</max_contraction_velocity>")
+            for path, w, (lopt, lts, penn) in zip(comps, weights, component_fibres(muscles, i, comps, component_params),
+                                                  strict=True):
                 mname = _side_name(path.name, side)
                 pts = "".join(_path_point(p, f"{mname}-P{k + 1}", side, scale) for k, p in enumerate(path.points))
                 forces.append(
                     f'<Schutte1993Muscle_Deprecated name="{mname}">'
                     f'<GeometryPath name="path"><PathPointSet><objects>{pts}</objects></PathPointSet></GeometryPath>'
                     f"<max_isometric_force>{float(w) * f0!r}</max_isometric_force>"
-                    f"<optimal_fiber_length>{float(muscles.optimal_fiber_length_m[i])!r}</optimal_fiber_length>"
-                    f"<tendon_slack_length>{float(muscles.tendon_slack_length_m[i])!r}</tendon_slack_length>"
-                    f"<pennation_angle_at_optimal>{float(muscles.pennation_at_optimal_rad[i])!r}"
-                    f"</pennation_angle_at_optimal>{curves}</Schutte1993Muscle_Deprecated>")
+                    f"<optimal_fiber_length>{lopt!r}</optimal_fiber_length>"
+                    f"<tendon_slack_length>{lts!r}</tendon_slack_length>"
+                    f"<pennation_angle_at_optimal>{penn!r}"
+                    f"</pennation_angle_at_optimal>{dyn}{curves}</Schutte1993Muscle_Deprecated>")
+    bodies += extra[0]
+    joints += extra[1]
+    forces += extra[3]
     notes = escape(
-        f"Exported by cyclecli from {model.source}: Neptune & Hull (1998) rider legs, gait2392 (Delp et al. 1990) "
-        f"geometry scaled by {scale:.6g}, ankle about z as cyclecli. Each cyclecli actuator is the force-weighted "
-        "sum of the listed gait2392 components. Not included: crank, pedals, foot-pedal constraints, crank load.")
+        f"Exported by cyclecli from {model.source or 'the shipped model'}: Neptune & Hull (1998) bicycle-rider, "
+        f"gait2392 (Delp et al. 1990) leg geometry scaled by {scale:.6g}, ankle about z as cyclecli. Each cyclecli "
+        "actuator is the force-weighted sum of the listed gait2392 components."
+        + ("" if bicycle else " Legs only: no crank, pedals, foot-pedal constraints or crank load."))
     return ('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40600">\n'
             f'<Model name="{escape(name)}"><notes>{notes}</notes><Ground name="ground"/>'
             "<gravity>0 -9.80665 0</gravity>"
             f'<BodySet name="bodyset"><objects>{"".join(bodies)}</objects></BodySet>'
             f'<JointSet name="jointset"><objects>{"".join(joints)}</objects></JointSet>'
+            f'<ConstraintSet name="constraintset"><objects>{"".join(extra[2])}</objects></ConstraintSet>'
             f'<ForceSet name="forceset"><objects>{"".join(forces)}</objects></ForceSet>'
             "</Model>\n</OpenSimDocument>\n")
 
@@ -380,7 +548,12 @@ def result_storages(result, model, /) -> dict:
     theta = np.asarray(h["theta"], dtype=float)[keep]
     angles = {"r": _leg_angles(model, theta, np.asarray(h["phi_R"], dtype=float)[keep]),
               "l": _leg_angles(model, theta + math.pi, np.asarray(h["phi_L"], dtype=float)[keep])}
-    states, kin = {"time": t}, {"time": t}
+    # the crank turns counter-clockwise positive in OpenSim: crank_angle = -theta (conventions: clockwise, seen
+    # from the right, is the pedaling direction)
+    crank = -theta
+    states = {"time": t, "/jointset/crank/crank_angle/value": crank,
+              "/jointset/crank/crank_angle/speed": -np.asarray(h["theta_d"], dtype=float)[keep]}
+    kin = {"time": t, "crank_angle": rad_to_deg(crank)}
     for side in SIDES:
         z = angles[side]
         values = {"hip_flexion": z[:, 0], "knee_angle": -z[:, 1], "ankle_angle": z[:, 2]}
