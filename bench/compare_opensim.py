@@ -30,6 +30,8 @@ def main() -> None:
     args = ap.parse_args()
     import opensim as osim
 
+    osim.Logger.removeFileSink()  # no opensim.log in the working directory
+
     from cyclecli.io.opensim import component_names, leg_model_xml
     from cyclecli.model.model import load_model
     from cyclecli.model.musclegeometry import load_muscle_geometry

@@ -118,7 +118,10 @@ def _opensim_lengths(osim, model_file, q, names, weights, *, scale=1.0):
 
 @pytest.fixture(scope="module")
 def osim():
-    return pytest.importorskip("opensim")
+    osim = pytest.importorskip("opensim")
+    osim.Logger.removeFileSink()  # OpenSim would write opensim.log into the working directory
+    osim.Logger.setLevelString("warn")
+    return osim
 
 
 def test_opensim_loads_the_model_and_agrees_with_cyclecli(osim, exported):
