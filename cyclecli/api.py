@@ -159,7 +159,11 @@ class ReportResult:
     Attributes
     ----------
     table2 : pandas.DataFrame
-        Table 2 of Neptune & Hull (1998): one row per quantity (index), one column per criterion.
+        Table 2 of Neptune & Hull (1998) in physical units (deg, N, N m): one row per quantity and one sub-total
+        per unit (index), one column per criterion; no total across units.
+    table2_normalised : pandas.DataFrame
+        The normalised forms, MultiIndex (form, quantity) with form ``pct_of_range`` (percent of the subjects'
+        mean-curve range; EMG in percent of 360 deg) or ``sd_units`` (inter-subject SDs), each with its total.
     muscle_work_J : pandas.DataFrame
         Positive and negative work per revolution of each muscle for the muscle-level criterion (may be empty).
     out_dir : Path
@@ -167,6 +171,7 @@ class ReportResult:
     """
 
     table2: pd.DataFrame
+    table2_normalised: pd.DataFrame
     muscle_work_J: pd.DataFrame
     out_dir: Path
     paths: tuple
@@ -416,7 +421,7 @@ def report(results: Sequence, /, *, targets, out_dir, muscle_criterion: str | No
     ReportResult
     """
     from cyclecli.report.build import build_report
-    from cyclecli.report.tables import TABLE2_ROWS
+    from cyclecli.report.tables import PHYSICAL_ROWS, TABLE2_ROWS
 
     if isinstance(results, (OptimizeOutput, str, Path)):
         results = [results]
@@ -427,10 +432,15 @@ def report(results: Sequence, /, *, targets, out_dir, muscle_criterion: str | No
     out = build_report(dirs, _targets_dir(targets), out_dir, muscle_criterion=muscle_criterion,
                        formats=tuple(formats))
     t = out.table
-    table2 = pd.DataFrame({c: [t.values[row][i] for row in TABLE2_ROWS] for i, c in enumerate(t.criteria)},
-                          index=pd.Index(list(TABLE2_ROWS), name="quantity"))
+    table2 = pd.DataFrame({c: [t.values[row][i] for row in PHYSICAL_ROWS] for i, c in enumerate(t.criteria)},
+                          index=pd.Index(list(PHYSICAL_ROWS), name="quantity"))
+    forms = list(t.normalised)
+    index = pd.MultiIndex.from_product([forms, list(TABLE2_ROWS)], names=["form", "quantity"])
+    table2_normalised = pd.DataFrame({c: [t.normalised[f][row][i] for f in forms for row in TABLE2_ROWS]
+                                      for i, c in enumerate(t.criteria)}, index=index)
     work = pd.DataFrame([{"muscle": m, "positive_work_J": float(pos), "negative_work_J": float(neg)}
                          for m, (pos, neg) in out.muscle_work_J.items()],
                         columns=["muscle", "positive_work_J", "negative_work_J"])
-    return ReportResult(table2=table2, muscle_work_J=work, out_dir=Path(out_dir), paths=tuple(out.paths))
+    return ReportResult(table2=table2, table2_normalised=table2_normalised, muscle_work_J=work,
+                        out_dir=Path(out_dir), paths=tuple(out.paths))
 

@@ -28,13 +28,15 @@ def test_doc_example_runs_and_returns_dataframes(tmp_path, monkeypatch):
     exec(compile(_doc_example(), "docs/python-api.md", "exec"), namespace)  # noqa: S102
     proc, ids, sim, opt, rep = (namespace[k] for k in ("proc", "ids", "sim", "opt", "rep"))
     for df in (proc.summary, ids.targets, sim.last_revolution, sim.history, opt.tracking, opt.rms_errors,
-               rep.table2):
+               rep.table2, rep.table2_normalised):
         assert isinstance(df, pd.DataFrame) and len(df) > 0
     assert len(proc.summary) == 6 and (proc.summary["n_accepted"] > 0).all()
     assert ids.n_subjects == 6
     assert sim.status == "ok" and len(sim.revolutions) == 2
     assert opt.n_eval >= 40 and np.isfinite(opt.j)
     assert "J7" in rep.table2.columns
+    assert "total" not in rep.table2.index  # no sum across units in the physical form
+    assert np.isfinite(rep.table2_normalised.loc[("pct_of_range", "total"), "J7"])
     assert list(tmp_path.iterdir()) == []
 
 

@@ -367,13 +367,14 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
     -------
     str
     """
-    from cyclecli.model.musclegeometry import MuscleSet, load_muscle_geometry
-    from cyclecli.model.simulate import HillCurves
+    from cyclecli.model.musclegeometry import MuscleSet, load_hill_curves, load_muscle_geometry
 
     scale = float(model.tables.rider.geometry_scale)
     geometry = load_muscle_geometry(model.muscle_file)
-    muscles = MuscleSet.neptune_hull_1998(geometry_scale=scale, path=model.muscle_file)
-    hill = HillCurves.neptune_hull_1998()
+    # the parameter set and curve family the model file selects, exactly as compile_model uses them
+    mt = model.tables.muscles
+    muscles = MuscleSet.from_parameter_set(mt.parameter_set, geometry_scale=scale, path=model.muscle_file)
+    hill = load_hill_curves(model.muscle_file, curve_set=mt.muscle_curves)
     curves = f"<damping>{float(hill.damping_norm)!r}</damping>" + _curves_xml(hill)
     sk = geometry.skeleton
     hip = scale * np.asarray(sk.hip_in_pelvis_m, dtype=float)
