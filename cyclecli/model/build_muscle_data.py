@@ -18,8 +18,10 @@ What it writes
 * ``actuators``: the 15 actuators in the model team's order with group, components, force weights and lumped
   parameters: Delp (1990) SIMM leg-model values (semimembranosus Lopt/Lts un-swapped as in gait2392), peak forces
   summed, optimal fibre length, tendon slack length and pennation force-weighted.
-* ``parameter_sets``: ``neptune_hull_1998`` = NH98 Table 1 (:data:`NH98_TABLE1`, the default) and
-  ``delp1990`` = the lumped Delp values above, both per actuator (pennation in degrees).
+* ``parameter_sets``: ``neptune_hull_1998`` = NH98 Table 1 (:data:`NH98_TABLE1`, the default),
+  ``delp1990`` = the lumped Delp values above, and ``nh98_forces_delp_lengths`` = Table 1 peak forces and
+  pennation with the delp1990 optimal fibre and tendon slack lengths (the lengths fit our gait2392 paths, the
+  forces are the paper's strengths), all per actuator (pennation in degrees).
 * ``curves``: common constants, the SIMM (Schutte 1993) splines and the Thelen (2003) constants.
 * ``polynomials``: per actuator, exponents and coefficients of the hot-path polynomial ``L(q)`` in the joint
   coordinates it crosses, with the fit range and the achieved maximum errors.
@@ -135,8 +137,20 @@ NH98_TABLE1 = {
 our actuators (the paper's row name first)."""
 
 
+TABLE1_ATTRIBUTION = ("parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull (1998); the "
+                      "Delp (1990) values lumped into the 15 actuators (the actuators table) are kept as "
+                      "parameter_sets.delp1990; parameter_sets.nh98_forces_delp_lengths takes the Table 1 peak "
+                      "forces and pennation with the delp1990 fibre and tendon slack lengths. Paths, and the force "
+                      "weights of lumped paths, are Delp's for all three.")
+"""Attribution of the parameter tables (``attribution.table1`` of the data file)."""
+
+
 def parameter_sets_record(actuators: list, /) -> dict:
-    """The two parameter tables of the data file: NH98 Table 1 (default) and the lumped Delp (1990) values."""
+    """The parameter tables of the data file.
+
+    NH98 Table 1 (default), the lumped Delp (1990) values, and NH98 forces/pennation with Delp lengths
+    (``nh98_forces_delp_lengths``).
+    """
     nh = {}
     for name in MUSCLE_NAMES:
         row, f0, lo, lts, pen = NH98_TABLE1[name]
@@ -147,6 +161,12 @@ def parameter_sets_record(actuators: list, /) -> dict:
                         "tendon_slack_length_m": a["tendon_slack_length_m"],
                         "pennation_at_optimal_deg": float(np.degrees(a["pennation_at_optimal_rad"]))}
             for a in actuators}
+    mixed = {name: {"table1_row": nh[name]["table1_row"],
+                    "peak_isometric_force_N": nh[name]["peak_isometric_force_N"],
+                    "optimal_fiber_length_m": delp[name]["optimal_fiber_length_m"],
+                    "tendon_slack_length_m": delp[name]["tendon_slack_length_m"],
+                    "pennation_at_optimal_deg": nh[name]["pennation_at_optimal_deg"]}
+             for name in MUSCLE_NAMES}
     return {
         "default": "neptune_hull_1998",
         "neptune_hull_1998": {
@@ -159,6 +179,13 @@ def parameter_sets_record(actuators: list, /) -> dict:
                       "semimembranosus Lopt/Lts as gait2392), lumped into the 15 NH98 actuators: forces summed, "
                       "lengths and pennation force-weighted.",
             "muscles": delp},
+        "nh98_forces_delp_lengths": {
+            "source": "Rule: peak isometric force and pennation of Neptune RR, Hull ML (1998) J Biomech Eng "
+                      "120:334-341, Table 1 (as parameter_sets.neptune_hull_1998); optimal fibre length and "
+                      "tendon slack length of parameter_sets.delp1990 (Delp et al. 1990, lumped), because the "
+                      "lengths must fit the paths, which are gait2392's (Delp lineage), not NH98's SIMM paths. "
+                      "The VAS-1/2/3 mapping does not matter here (equal force and pennation).",
+            "muscles": mixed},
     }
 
 
@@ -473,9 +500,7 @@ def build(reference_path, /) -> dict:
             "parameters": "Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, as in the SIMM leg model file "
                           "leg_r.msl (chrisdembia/opensim-pythonwrap @ 9275b4f7, OpenSim/Utilities/simmToOpenSim/"
                           "test); semimembranosus Lopt/Lts swap corrected as in gait2392.",
-            "table1": "parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull (1998); the "
-                      "Delp (1990) values lumped into the 15 actuators (the actuators table) are kept as "
-                      "parameter_sets.delp1990. Paths, and the force weights of lumped paths, are Delp's for both.",
+            "table1": TABLE1_ATTRIBUTION,
         },
         "generated_by": "python3 -m cyclecli.model.build_muscle_data",
         "source_sha256": hashlib.sha256(raw).hexdigest(),
@@ -498,10 +523,7 @@ def update_tables(record: dict, /) -> dict:
     out = dict(record)
     out["attribution"] = dict(record["attribution"])
     out["attribution"].pop("substitution", None)
-    out["attribution"]["table1"] = ("parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull "
-                                    "(1998); the Delp (1990) values lumped into the 15 actuators (the actuators "
-                                    "table) are kept as parameter_sets.delp1990. Paths, and the force weights of "
-                                    "lumped paths, are Delp's for both.")
+    out["attribution"]["table1"] = TABLE1_ATTRIBUTION
     keys = list(record)
     tail = {k: out.pop(k) for k in keys[keys.index("actuators") + 1:] if k not in ("parameter_sets", "curves")}
     out["parameter_sets"] = parameter_sets_record(record["actuators"])

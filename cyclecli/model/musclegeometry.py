@@ -85,6 +85,7 @@ class ParameterSet(enum.Enum):
 
     NEPTUNE_HULL_1998 = "neptune_hull_1998"  # NH98 Table 1 (the default)
     DELP1990 = "delp1990"  # Delp et al. (1990) values lumped into the 15 actuators
+    NH98_FORCES_DELP_LENGTHS = "nh98_forces_delp_lengths"  # Table 1 forces and pennation, delp1990 lengths
 
 
 def _read_json(path: Path) -> dict:
@@ -232,6 +233,30 @@ class MuscleSet:
         Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I.
         """
         return cls.from_parameter_set(ParameterSet.DELP1990, geometry_scale=geometry_scale, path=path)
+
+    @classmethod
+    def nh98_forces_delp_lengths(cls, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
+        """NH98 Table 1 strengths on lengths that fit our paths: one rule for all 15 actuators.
+
+        Peak isometric force and pennation at optimal fibre length: Neptune & Hull (1998) Table 1 (as
+        :meth:`neptune_hull_1998`); optimal fibre length and tendon slack length: the lumped Delp (1990) values
+        (as :meth:`delp1990`). Musculotendon lengths must fit the paths they sit on, and ours are gait2392's
+        (Delp lineage), not NH98's SIMM paths, on which Table 1's lengths over-stretch or slacken several
+        actuators (docs/muscle-model.md section 1.1); the forces are the paper's strengths (total 24,757 N per
+        leg vs Delp's 19,031 N). The VAS-1/2/3 mapping is immaterial here (equal force and pennation).
+
+        Parameters
+        ----------
+        geometry_scale, path
+            As :meth:`neptune_hull_1998`.
+
+        References
+        ----------
+        Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341, Table 1 (forces, pennation).
+        Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I (lengths).
+        """
+        return cls.from_parameter_set(ParameterSet.NH98_FORCES_DELP_LENGTHS, geometry_scale=geometry_scale,
+                                      path=path)
 
     @classmethod
     def from_parameter_set(cls, parameter_set, /, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
