@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -84,3 +86,59 @@ def test_steady_state_flag_follows_the_delta_ke_fraction(model, sim, records):
     assert abs(records[0].delta_kinetic_energy_fraction) > abs(last.delta_kinetic_energy_fraction)
     with pytest.raises(ValueError):
         revolution_energetics(model, sim, revolution=4)
+
+
+@pytest.fixture(scope="module")
+def batch_pair(model, sim):
+    """The example pattern and a coasting one (magnitudes x 0.8), by simulate_batch and by the full simulate."""
+    from cyclecli.model.simulate import simulate_batch
+
+    x = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml").to_vector()
+    coast = x.copy()
+    coast[18:] *= 0.8
+    batch = simulate_batch(model, np.stack([x, coast]), revolutions=4)
+    full = [revolution_energetics(model, sim),
+            revolution_energetics(model, simulate(model, coast, revolutions=4, integrator="rk4"))]
+    return batch, full
+
+
+def test_batch_delta_ke_and_brake_work_agree_with_the_full_simulation(batch_pair):
+    """simulate_batch's last-revolution energetics (100 resampled rows, end extrapolated) vs the full history.
+
+    Measured (example, x0.8, x0.5, x1.2 and 4 random neighbours): |delta KE error| <= 0.11 J = 0.075 % of the brake
+    work, brake work within 2.5e-6 relative. Tolerance: 0.5 % of the brake work (a quarter of the 2 % band).
+    """
+    batch, full = batch_pair
+    assert batch.ok.all()
+    for i, e in enumerate(full):
+        w_brake = e.brake_power_W * e.period_s
+        assert batch.brake_work_J[i] == pytest.approx(w_brake, rel=1e-4)
+        assert abs(batch.delta_kinetic_energy_J[i] - e.delta_kinetic_energy_J) < 5e-3 * w_brake
+
+
+def test_steady_state_penalty_spares_the_example_and_penalises_a_coasting_pattern(batch_pair):
+    from cyclecli.optimize.criteria import NAMED_CRITERIA, TrackingTargets, emg_arrays_from_groups
+    from cyclecli.optimize.problem import ExcitationProblem, ProblemSettings
+
+    batch, full = batch_pair
+    assert abs(full[0].delta_kinetic_energy_fraction) < STEADY_STATE_TOLERANCE  # example: -1.2 %
+    assert full[1].delta_kinetic_energy_fraction < -10 * STEADY_STATE_TOLERANCE  # x 0.8: coasts down (-35 %)
+    y = batch.tracked[0]
+    sd = np.ones_like(y)
+    on, on_sd, off, off_sd = emg_arrays_from_groups({})
+    targets = TrackingTargets(np.arange(100) * 3.6, y, sd, on, on_sd, off, off_sd)
+    settings = ProblemSettings(target_cadence_rpm=float(batch.mean_cadence_rpm[0]), cadence_band_rpm=50.0)
+    prob = ExcitationProblem(lambda X: batch, NAMED_CRITERIA["J6"], targets, settings=settings)
+    X = np.stack([read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml").to_vector()] * 2)
+    f = prob.penalised(X, batch)
+    info = prob.last_info
+    assert not info.out_of_band.any() and not info.failed.any()
+    assert f[0] == pytest.approx(0.0, abs=1e-9) and not info.not_steady[0]
+    assert info.not_steady[1] and prob.n_not_steady == 1
+    frac = batch.delta_kinetic_energy_J[1] / batch.brake_work_J[1]
+    e = (abs(frac) - settings.steady_state_band) / settings.steady_state_band
+    assert f[1] - info.j[1] == pytest.approx(settings.steady_state_penalty_weight * prob.n_points * (e + e ** 2))
+    # the same candidate without the constraint costs its criterion only
+    off_prob = ExcitationProblem(lambda X: batch, NAMED_CRITERIA["J6"], targets,
+                                 settings=dataclasses.replace(settings, steady_state_penalty_weight=0.0))
+    assert off_prob.penalised(X, batch)[1] == pytest.approx(info.j[1])

@@ -84,7 +84,8 @@ def test_all_points_reading_of_w_counts_every_tracking_point():
         np.testing.assert_allclose(evaluate_criterion(j7, tracked, X, t, emg_weight_reading=reading),
                                    j6 + w * emg_timing_term(X, t), rtol=1e-12)
     # the problem settings carry the reading to the objective
-    sim = types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=np.full(3, 90.0), ok=np.ones(3, bool))
+    sim = types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=np.full(3, 90.0), ok=np.ones(3, bool),
+                                delta_kinetic_energy_J=np.zeros(3), brake_work_J=np.full(3, 150.0))
     for reading, w in (("time_steps", 6.25), ("all_points", 43.75)):
         prob = ExcitationProblem(lambda X_: sim, j7, t, settings=ProblemSettings(emg_weight_reading=reading))
         np.testing.assert_allclose(prob.penalised(X, sim), j6 + w * emg_timing_term(X, t), rtol=1e-12)
@@ -173,9 +174,12 @@ def test_targets_must_have_positive_sd():
                         t.emg_offset_sd_deg)
 
 
-def _fake_result(tracked, cadence, ok):
+def _fake_result(tracked, cadence, ok, delta_ke=None, brake_work=None):
+    m = len(cadence)
     return types.SimpleNamespace(tracked=np.asarray(tracked), mean_cadence_rpm=np.asarray(cadence),
-                                 ok=np.asarray(ok))
+                                 ok=np.asarray(ok),
+                                 delta_kinetic_energy_J=np.zeros(m) if delta_ke is None else np.asarray(delta_ke),
+                                 brake_work_J=np.full(m, 150.0) if brake_work is None else np.asarray(brake_work))
 
 
 def test_penalties_failed_stalled_and_cadence_band():
@@ -200,6 +204,47 @@ def test_penalties_failed_stalled_and_cadence_band():
     # Continuity at the band edge
     f_edge = prob.penalised(X[:2], _fake_result(tracked[:2], [92.0, 92.0 + 1e-11], [True, True]))
     assert f_edge[1] - f_edge[0] < 1e-6
+
+
+def test_steady_state_penalty_zero_inside_the_band_exact_outside_and_continuous_at_the_edge():
+    t = make_targets()
+    settings = ProblemSettings()
+    band, w = settings.steady_state_band, settings.steady_state_penalty_weight
+    assert band == 0.02 and w > 0  # on by default
+    prob = ExcitationProblem(lambda X: None, NAMED_CRITERIA["J6"], t, settings=settings)
+    n = prob.n_points
+    X = np.tile(np.r_[np.full(18, 100.0), np.full(9, 0.5)], (7, 1))
+    tracked = np.repeat((t.mean + t.sd)[None], 7, axis=0)
+    work = 150.0
+    # delta KE as fractions of the brake work: inside, on the edge (both signs), outside by 1 and 3 band-widths,
+    # coasting like the unconstrained J6 optimum (-34 %), and a run whose brake absorbed nothing
+    frac = np.array([0.0, 0.01, -band, band, -2 * band, 4 * band, -0.34])
+    brake = np.full(7, work)
+    brake[6] = 0.0
+    f = prob.penalised(X, _fake_result(tracked, np.full(7, 90.0), np.ones(7, bool), frac * work, brake))
+    j = 7 * N_GRID
+    np.testing.assert_allclose(f[:4], j, rtol=1e-12)
+    assert f[4] == pytest.approx(j + w * n * (1 + 1))
+    assert f[5] == pytest.approx(j + w * n * (3 + 9))
+    assert f[6] == settings.failure_penalty  # no brake work: failed
+    assert prob.n_not_steady == 2 and prob.n_failed == 1 and prob.n_out_of_band == 0
+    np.testing.assert_allclose(prob.last_info.delta_ke_fraction[:6], frac[:6], rtol=1e-12)
+    # continuity at the edge (a step of 1e-12 in the fraction moves the objective by ~ w n 1e-12 / band)
+    eps = 1e-12
+    fe = prob.penalised(X[:2], _fake_result(tracked[:2], [90.0, 90.0], [True, True],
+                                            np.array([-band, -band - eps]) * work, [work, work]))
+    assert 0 <= fe[1] - fe[0] < 1e-6
+    # 0 switches the constraint off: the coasting candidate costs its criterion only, and no fields are needed
+    off = ExcitationProblem(lambda X: None, NAMED_CRITERIA["J6"], t,
+                            settings=ProblemSettings(steady_state_penalty_weight=0.0))
+    f_off = off.penalised(X[:1], types.SimpleNamespace(tracked=tracked[:1], mean_cadence_rpm=np.array([90.0]),
+                                                       ok=np.array([True])))
+    assert f_off[0] == pytest.approx(j) and off.n_not_steady == 0
+    with pytest.raises(ValueError, match="steady_state_penalty_weight"):
+        prob.penalised(X[:1], types.SimpleNamespace(tracked=tracked[:1], mean_cadence_rpm=np.array([90.0]),
+                                                    ok=np.array([True])))
+    with pytest.raises(ValueError, match="steady_state_band"):
+        ProblemSettings(steady_state_band=0.0)
 
 
 def test_angles_wrapped_for_the_model_and_fixed_parameters():

@@ -20,6 +20,11 @@ REVOLUTIONS = 2  # the twin's targets are made with the same setting, so fewer r
 GMAX, VAS = EXCITATION_GROUPS.index("GMAX"), EXCITATION_GROUPS.index("VAS")
 
 
+def twin_settings(cadence):
+    """The twin's truth is a 2-revolution run, not a steady state: the steady-state constraint is off here."""
+    return ProblemSettings(target_cadence_rpm=cadence, steady_state_penalty_weight=0.0)
+
+
 @pytest.fixture(scope="module")
 def sim():
     return ModelBatchSimulator(None, revolutions=REVOLUTIONS, n_grid=100)
@@ -39,8 +44,7 @@ def twin(sim):
 
 def test_truth_scores_zero_and_a_perturbation_scores_more(sim, twin):
     targets, cadence = twin
-    prob = ExcitationProblem(sim, NAMED_CRITERIA["J6"], targets,
-                             settings=ProblemSettings(target_cadence_rpm=cadence))
+    prob = ExcitationProblem(sim, NAMED_CRITERIA["J6"], targets, settings=twin_settings(cadence))
     X = np.tile(TRUTH, (3, 1))
     X[1, 18 + VAS] += 0.1
     X[2, VAS] = np.mod(X[2, VAS] + 20.0, 360.0)
@@ -59,6 +63,9 @@ def test_threads_and_processes_give_the_same_values(sim):
     np.testing.assert_array_equal(one.tracked, two.tracked)
     np.testing.assert_array_equal(one.tracked, np.concatenate([s.tracked for s in single]))
     np.testing.assert_array_equal(one.mean_cadence_rpm, two.mean_cadence_rpm)
+    for name in ("delta_kinetic_energy_J", "brake_work_J"):  # the processes backend carries the energetics
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+        assert np.all(np.isfinite(getattr(one, name)))
 
 
 def test_small_twin_experiment_recovers_vasti_and_gmax(sim, twin):
@@ -73,7 +80,7 @@ def test_small_twin_experiment_recovers_vasti_and_gmax(sim, twin):
                               step0_magnitude=0.1)
     with ParallelBatchEvaluator(sim, workers=2) as ev:
         r = optimize(targets, NAMED_CRITERIA["J6"], simulate_batch=ev, x0=x0, anneal_settings=settings, seed=0,
-                     free=free, batch_size=2, problem_settings=ProblemSettings(target_cadence_rpm=cadence))
+                     free=free, batch_size=2, problem_settings=twin_settings(cadence))
     assert r.status == "converged"
     err_angles = (r.x[[VAS, 9 + VAS, GMAX, 9 + GMAX]] - TRUTH[[VAS, 9 + VAS, GMAX, 9 + GMAX]] + 180.0) % 360.0 - 180.0
     assert np.all(np.abs(err_angles) < 5.0)  # issue 6: onsets and offsets within 5 deg

@@ -43,7 +43,12 @@ def toy_simulate(X):
     drive = np.sum(mag[..., 0] * dur[..., 0], axis=1) / 360.0
     cadence = 90.0 + 2.0 * (drive - 1.0)
     ok = np.sum(mag[..., 0], axis=1) > 0.05
-    return types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=cadence, ok=ok)
+    # 150 J of brake work per revolution; the rider coasts down (or speeds up) in proportion to the drive missing
+    # (in excess) relative to the truth's: steady (|delta KE| <= 2 % of the work) within 0.2 of the truth's drive
+    drive_true = np.sum(X_TRUE[18:] * np.mod(X_TRUE[9:18] - X_TRUE[:9], 360.0)) / 360.0
+    return types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=cadence, ok=ok,
+                                 delta_kinetic_energy_J=150.0 * 0.1 * (drive - drive_true),
+                                 brake_work_J=np.full(len(X), 150.0))
 
 
 def twin_targets():
@@ -115,6 +120,11 @@ def test_ctrl_c_writes_checkpoint_and_resume_is_exact(tmp_path):
     resumed = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck, resume=True, **kw)
     assert resumed.f == full.f and resumed.n_eval == full.n_eval
     np.testing.assert_array_equal(resumed.x, full.x)
+    # the checkpoint carries the penalty counters: the resumed run reports the uninterrupted run's totals
+    assert set(saved["counters"]) == {"n_failed", "n_out_of_band", "n_not_steady"}
+    assert full.n_not_steady > 0 and full.n_out_of_band > 0
+    assert (resumed.n_failed, resumed.n_out_of_band, resumed.n_not_steady) == \
+        (full.n_failed, full.n_out_of_band, full.n_not_steady)
 
 
 def test_resume_refuses_another_problem(tmp_path):
@@ -137,6 +147,12 @@ def test_resume_refuses_another_problem(tmp_path):
         optimize(t, NAMED_CRITERIA["J6"], seed=3, resume=True,
                  problem_settings=ProblemSettings(emg_weight_reading="all_points"), **kw)
     assert exc.value.key == "emg_weight_reading"
+    # so are the steady-state settings (inside "problem")
+    assert json.loads(ck.read_text())["fingerprint"]["problem"]["steady_state_band"] == 0.02
+    with pytest.raises(CheckpointMismatch) as exc:
+        optimize(t, NAMED_CRITERIA["J6"], seed=3, resume=True,
+                 problem_settings=ProblemSettings(steady_state_penalty_weight=0.0), **kw)
+    assert exc.value.key == "problem"
 
 
 def test_model_digest_follows_the_model_and_muscle_files(tmp_path):

@@ -29,7 +29,8 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     hip_x_m, hip_y_m, crank_length_m   # optional explicit values overriding the source
     [problem]                   # ProblemSettings: onset_bounds_deg, offset_bounds_deg, magnitude_bounds,
                                 # target_cadence_rpm, cadence_band_rpm, cadence_penalty_weight,
-                                # stall_cadence_rpm, failure_penalty,
+                                # stall_cadence_rpm, failure_penalty, steady_state_band,
+                                # steady_state_penalty_weight (0 = no steady-state constraint),
                                 # emg_weight_reading ("time_steps" | "all_points", what n is in J7's W)
 
 A user criterion file::
@@ -297,6 +298,7 @@ def write_optimize_results(out_dir, /, *, result: OptimizationResult, criterion:
         "status": result.status, "message": result.message, "n_eval": result.n_eval,
         "n_wasted_speculative": result.n_wasted, "n_temperatures": result.n_temperatures,
         "n_failed": result.n_failed, "n_out_of_band": result.n_out_of_band,
+        "n_not_steady": result.n_not_steady,
         "wall_time_s": result.wall_time_s, "seed": result.seed, "resumed": result.resumed,
         "rms": rms, "rms_normalised": {k: v for k, v in rms_all.items() if k != "physical"},
         "bike_fit": bike_fit, "energetics": energetics, "configuration": configuration,

@@ -806,12 +806,20 @@ class BatchResult:
         Mean cadence over the last revolution.
     ok : ndarray of bool, shape (m,)
     crank_angle_deg : ndarray, shape (n_grid,)
+    delta_kinetic_energy_J : ndarray, shape (m,)
+        Change of the system kinetic energy ``1/2 q'^T M(q) q'`` over the last revolution (NaN where not ok);
+        see :func:`_last_revolution_energy` for how it is obtained from the resampled rows.
+    brake_work_J : ndarray, shape (m,)
+        Work absorbed by the crank load and bearing over the last revolution, ``-integral tau_load theta' dt``
+        (positive; 225 W x period for NH98's constant-power ergometer at steady state).
     """
 
     tracked: np.ndarray
     mean_cadence_rpm: np.ndarray
     ok: np.ndarray
     crank_angle_deg: np.ndarray
+    delta_kinetic_energy_J: np.ndarray | None = None
+    brake_work_J: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1126,6 +1134,8 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
                   cols, out, status, ok, *cm.args())
     tracked = np.full((m, len(TRACKED_QUANTITIES), n_grid), np.nan)
     cadence = np.full(m, np.nan)
+    d_kin = np.full(m, np.nan)
+    w_brake = np.full(m, np.nan)
     for i in range(m):
         if not ok[i]:
             continue
@@ -1141,5 +1151,49 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
         cadence[i] = 60.0 / dt_last
         if not np.all(np.isfinite(tracked[i])):
             ok[i] = False
+            continue
+        d_kin[i], w_brake[i] = _last_revolution_energy(cm, grid)
     return BatchResult(tracked=tracked, mean_cadence_rpm=cadence, ok=ok,
-                       crank_angle_deg=np.arange(n_grid) * 360.0 / n_grid)
+                       crank_angle_deg=np.arange(n_grid) * 360.0 / n_grid, delta_kinetic_energy_J=d_kin,
+                       brake_work_J=w_brake)
+
+
+def _last_revolution_energy(cm, grid, /):
+    """Change of the system kinetic energy and the brake work over the last revolution, from its resampled rows.
+
+    ``grid`` holds the core columns at crank angles ``theta_start + 2 pi k / n`` (k < n; linear interpolation of
+    the integrator's rows). The exact kinetic energy ``1/2 q'^T M(q) q'``
+    (:func:`~cyclecli.model.dynamics.mechanical_energy`, the same as
+    :func:`~cyclecli.model.energetics.revolution_energetics`) is evaluated at the revolution's start (row 0) and
+    at its end, 360 deg later, which is not a grid row: there it is extrapolated quadratically in crank angle from
+    the last three rows (the period is extrapolated linearly, as the mean cadence). The brake work is the
+    trapezoid in time of ``-tau_load theta'`` over the rows, closed to the extrapolated end. Measured against
+    ``revolution_energetics`` of the full simulation in ``tests/test_model_energetics.py``.
+
+    Returns
+    -------
+    tuple of float
+        ``(delta_kinetic_energy_J, brake_work_J)``.
+    """
+    from cyclecli.model import dynamics as D
+
+    n = grid["t_s"].size
+    ws = D.Workspace()
+    crank_inertia = float(cm.sc[SC["crank_inertia"]])
+    gravity = float(cm.sc[SC["gravity"]])
+    kin = {}
+    for k in (0, n - 3, n - 2, n - 1):
+        q = np.array([grid["theta"][k], grid["phi_L"][k], grid["phi_R"][k]])
+        qd = np.array([grid["theta_d"][k], grid["phi_L_d"][k], grid["phi_R_d"][k]])
+        D._init_guess(cm.model, q, ws)
+        res = D.legs_kinematics(q, qd, cm.geo, cm.tx_table, cm.ty_table, cm.com_local, *ws.arrays())
+        if not res < 1e-6:
+            return math.nan, math.nan
+        kin[k], _ = D.mechanical_energy(qd, cm.mass, cm.inertia, crank_inertia, gravity, ws.jz, ws.jac, ws.pos)
+    kin_end = 3.0 * kin[n - 1] - 3.0 * kin[n - 2] + kin[n - 3]
+    t = grid["t_s"]
+    p = -grid["load_torque"] * grid["theta_d"]
+    t_all = np.r_[t, 2.0 * t[-1] - t[-2]]
+    p_all = np.r_[p, 2.0 * p[-1] - p[-2]]
+    brake = float(np.sum(0.5 * (p_all[1:] + p_all[:-1]) * np.diff(t_all)))
+    return float(kin_end - kin[0]), brake

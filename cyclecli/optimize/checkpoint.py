@@ -6,6 +6,8 @@ Layout (``format`` = ``"cyclecli-optimize-checkpoint"``, ``version`` = 1)::
      "fingerprint": {...},        # everything that must match to resume: criterion, settings, targets hash, seed...
      "anneal_state": {...},       # AnnealState.to_dict() at the last temperature boundary (incl. the RNG state)
      "wall_time_s": float,        # wall time spent before this checkpoint, over all sessions
+     "counters": {...},           # penalty counters so far, over all sessions: n_failed, n_out_of_band,
+                                  # n_not_steady (ExcitationProblem.counters())
      "final": null | {...}}       # set when the run ended: status, message, x, f, n_eval
 
 The evaluation budget MAXEVL is not part of the fingerprint: a run stopped by MAXEVL can be resumed with a larger
@@ -49,10 +51,12 @@ def array_digest(*arrays) -> str:
     return h.hexdigest()
 
 
-def make_checkpoint(anneal_state: dict, /, *, fingerprint: dict, wall_time_s: float, final: dict | None = None) -> dict:
-    """Assemble the checkpoint dict."""
+def make_checkpoint(anneal_state: dict, /, *, fingerprint: dict, wall_time_s: float, final: dict | None = None,
+                    counters: dict | None = None) -> dict:
+    """Assemble the checkpoint dict (``counters``: the problem's penalty counters, default none counted)."""
+    counters = {"n_failed": 0, "n_out_of_band": 0, "n_not_steady": 0} if counters is None else counters
     return {"format": FORMAT, "version": VERSION, "fingerprint": fingerprint, "anneal_state": anneal_state,
-            "wall_time_s": float(wall_time_s), "final": final}
+            "wall_time_s": float(wall_time_s), "counters": {k: int(v) for k, v in counters.items()}, "final": final}
 
 
 def save_checkpoint(path, checkpoint: dict, /) -> Path:
@@ -93,7 +97,7 @@ def load_checkpoint(path, /) -> dict:
         raise ValueError("not a cyclecli optimisation checkpoint")
     if d.get("version") != VERSION:
         raise ValueError(f"checkpoint version {d.get('version')!r}, this cyclecli reads version {VERSION}")
-    for key in ("fingerprint", "anneal_state", "wall_time_s"):
+    for key in ("fingerprint", "anneal_state", "wall_time_s", "counters"):
         if key not in d:
             raise ValueError(f"checkpoint lacks '{key}'")
     return d

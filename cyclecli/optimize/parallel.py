@@ -35,24 +35,37 @@ class BatchOutcome:
     tracked : ndarray, shape (m, 7, n_grid)
     mean_cadence_rpm : ndarray, shape (m,)
     ok : ndarray of bool, shape (m,)
+    delta_kinetic_energy_J, brake_work_J : ndarray, shape (m,), optional
+        Last revolution's energetics (the steady-state constraint); None when the simulator gives none.
     """
 
     tracked: np.ndarray
     mean_cadence_rpm: np.ndarray
     ok: np.ndarray
+    delta_kinetic_energy_J: np.ndarray | None = None
+    brake_work_J: np.ndarray | None = None
 
     @classmethod
     def of(cls, result) -> BatchOutcome:
-        """Keep only the three arrays of a batch result (what crosses the process boundary)."""
+        """Keep only the arrays the optimiser reads of a batch result (what crosses the process boundary)."""
+        def opt(name):
+            v = getattr(result, name, None)
+            return None if v is None else np.asarray(v, dtype=float)
+
         return cls(np.asarray(result.tracked, dtype=float), np.asarray(result.mean_cadence_rpm, dtype=float),
-                   np.asarray(result.ok, dtype=bool))
+                   np.asarray(result.ok, dtype=bool), opt("delta_kinetic_energy_J"), opt("brake_work_J"))
 
     @classmethod
     def concatenate(cls, parts) -> BatchOutcome:
         """Join outcomes along the batch axis."""
         parts = list(parts)
+
+        def opt(name):
+            vals = [getattr(p, name) for p in parts]
+            return None if any(v is None for v in vals) else np.concatenate(vals)
+
         return cls(np.concatenate([p.tracked for p in parts]), np.concatenate([p.mean_cadence_rpm for p in parts]),
-                   np.concatenate([p.ok for p in parts]))
+                   np.concatenate([p.ok for p in parts]), opt("delta_kinetic_energy_J"), opt("brake_work_J"))
 
 
 _WORKER_FUNC = None

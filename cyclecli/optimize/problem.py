@@ -20,6 +20,19 @@ Penalties (documented choice; NH98 only says the final-time constraint was enfor
   optimum settles just outside the band whenever the tracking pulls the cadence away from the target (seen on
   the sample data: 87.98 rpm), while the linear term's slope at the edge, ``w_c n / band`` per rpm, is far
   above what tracking gains per rpm, so the optimum lies on or inside the band edge.
+* Steady state (on by default; our reading of NH98's condition, the rider "pedaled at 90 rpm and 225 W" against
+  a constant-workrate ergometer and the cadence constraint was applied to the 4th revolution "when the
+  simulation had reached its steady state"): the change of the system kinetic energy over the last revolution,
+  as a fraction s = |delta KE| / W_brake of the work the brake absorbed in it, must be at most
+  ``steady_state_band`` (default 0.02, :data:`cyclecli.model.energetics.STEADY_STATE_TOLERANCE`). Outside,
+  with e = s - band > 0, the same exact-penalty form as the cadence,
+
+  .. math:: J_{pen} \mathrel{+}= w_s\, n\, (e / band + (e / band)^2),
+
+  :math:`w_s` = ``steady_state_penalty_weight`` (0 switches the constraint off). Without it the quickstart J6
+  and J7 optima coast down on the flywheel (crank 168 / 181 W against the 225 W brake, delta KE -34 % / -24 %
+  of the work per revolution): tracking prefers the smaller pedal forces of a rider who is not supplying the
+  brake's power. A simulation whose brake absorbed no work (W_brake <= 0) counts as failed.
 * A failed or stalled simulation (``ok`` false, non-finite output, or a cadence below ``stall_cadence_rpm``) gets
   the constant ``failure_penalty`` (default 1e12, far above any tracking error), never an exception. Equal
   penalties of failed neighbours make the annealer walk freely until it finds a working point.
@@ -33,6 +46,7 @@ import logging
 import numpy as np
 
 from cyclecli.conventions import EXCITATION_GROUPS
+from cyclecli.model.energetics import STEADY_STATE_TOLERANCE
 from cyclecli.optimize.criteria import (
     DEFAULT_EMG_WEIGHT_READING,
     Criterion,
@@ -66,6 +80,10 @@ class ProblemSettings:
         Mean cadence below which a simulation counts as stalled.
     failure_penalty : float
         Objective value of a failed or stalled simulation.
+    steady_state_band : float
+        Largest |delta KE| of the last revolution as a fraction of its brake work (default 0.02).
+    steady_state_penalty_weight : float
+        w_s of the steady-state penalty (see module docstring); 0 disables the constraint.
     emg_weight_reading : EmgWeightReading
         What n is in the EMG weight W = n / (2 n_mus) of J7 (:mod:`cyclecli.optimize.criteria`): ``time_steps``
         (default, NH98's formula: W = 6.25 on 100 points) or ``all_points`` (W = 43.75 for J7).
@@ -79,6 +97,8 @@ class ProblemSettings:
     cadence_penalty_weight: float = 10.0
     stall_cadence_rpm: float = 10.0
     failure_penalty: float = 1e12
+    steady_state_band: float = STEADY_STATE_TOLERANCE
+    steady_state_penalty_weight: float = 10.0
     emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING
 
     def __post_init__(self):
@@ -97,6 +117,10 @@ class ProblemSettings:
             raise ValueError("magnitude_bounds must lie within [0, 1]")
         if not self.cadence_band_rpm > 0:
             raise ValueError("cadence_band_rpm must be positive")
+        if not self.steady_state_band > 0:
+            raise ValueError("steady_state_band must be positive")
+        if not self.steady_state_penalty_weight >= 0:
+            raise ValueError("steady_state_penalty_weight must be >= 0 (0 disables the steady-state constraint)")
 
     def full_bounds(self):
         """Lower and upper bounds of the full 27-vector, each shape (27,)."""
@@ -122,12 +146,18 @@ def to_model_vector(X, /):
 
 @dataclasses.dataclass
 class EvaluationInfo:
-    """Diagnostics of the last batch: raw criterion, cadence, flags; arrays of shape (m,)."""
+    """Diagnostics of the last batch: raw criterion, cadence, flags; arrays of shape (m,).
+
+    ``delta_ke_fraction`` is delta KE / brake work of the last revolution (NaN when the constraint is off or the
+    run failed); ``not_steady`` flags candidates outside the steady-state band.
+    """
 
     j: np.ndarray
     cadence_rpm: np.ndarray
     failed: np.ndarray
     out_of_band: np.ndarray
+    delta_ke_fraction: np.ndarray | None = None
+    not_steady: np.ndarray | None = None
 
 
 class ExcitationProblem:
@@ -137,7 +167,9 @@ class ExcitationProblem:
     ----------
     simulate_batch : callable
         ``simulate_batch(X) -> result`` for full, wrapped vectors X of shape (m, 27), returning an object with
-        ``tracked`` (m, 7, n_grid), ``mean_cadence_rpm`` (m,), ``ok`` (m,) (e.g. ``cyclecli.model.BatchResult``).
+        ``tracked`` (m, 7, n_grid), ``mean_cadence_rpm`` (m,), ``ok`` (m,) and, unless the steady-state
+        constraint is off, ``delta_kinetic_energy_J`` and ``brake_work_J`` (m,) (e.g.
+        ``cyclecli.model.BatchResult``).
     criterion : Criterion
     targets : TrackingTargets
         Its grid must be the simulation's grid.
@@ -150,7 +182,8 @@ class ExcitationProblem:
     Notes
     -----
     Calling the object with free vectors Z of shape (m, k) returns the penalised objective (m,); see the module
-    docstring for the penalties. Counters ``n_failed`` and ``n_out_of_band`` accumulate over calls.
+    docstring for the penalties. Counters ``n_failed``, ``n_out_of_band`` and ``n_not_steady`` accumulate over
+    calls (:meth:`counters` / :meth:`set_counters` carry them through a checkpoint).
     """
 
     def __init__(self, simulate_batch, criterion: Criterion, targets: TrackingTargets, *,
@@ -173,7 +206,18 @@ class ExcitationProblem:
         self.n_points = n_tracking_points(criterion, targets)
         self.n_failed = 0
         self.n_out_of_band = 0
+        self.n_not_steady = 0
         self.last_info: EvaluationInfo | None = None
+
+    def counters(self) -> dict:
+        """The penalty counters as a JSON-ready mapping."""
+        return {"n_failed": self.n_failed, "n_out_of_band": self.n_out_of_band, "n_not_steady": self.n_not_steady}
+
+    def set_counters(self, counters: dict, /) -> None:
+        """Restore counters saved by :meth:`counters` (on resume)."""
+        self.n_failed = int(counters["n_failed"])
+        self.n_out_of_band = int(counters["n_out_of_band"])
+        self.n_not_steady = int(counters["n_not_steady"])
 
     @property
     def names(self):
@@ -201,6 +245,21 @@ class ExcitationProblem:
         ok = np.asarray(result.ok, dtype=bool).reshape(m)
         finite = np.all(np.isfinite(tracked.reshape(m, -1)), axis=1) & np.isfinite(cadence)
         failed = ~ok | ~finite | ~(cadence >= s.stall_cadence_rpm)
+        steady_on = s.steady_state_penalty_weight > 0
+        if steady_on:
+            d_kin = getattr(result, "delta_kinetic_energy_J", None)
+            w_brake = getattr(result, "brake_work_J", None)
+            if d_kin is None or w_brake is None:
+                raise ValueError("the steady-state constraint needs delta_kinetic_energy_J and brake_work_J from "
+                                 "simulate_batch; set steady_state_penalty_weight = 0 to switch it off")
+            d_kin = np.asarray(d_kin, dtype=float).reshape(m)
+            w_brake = np.asarray(w_brake, dtype=float).reshape(m)
+            failed |= ~np.isfinite(d_kin) | ~(w_brake > 0)
+            frac = np.where(failed, np.nan, d_kin / np.where(failed, 1.0, w_brake))
+            ss_excess = np.where(failed, 0.0, np.maximum(np.abs(np.nan_to_num(frac)) - s.steady_state_band, 0.0))
+        else:
+            frac = np.full(m, np.nan)
+            ss_excess = np.zeros(m)
         j = np.full(m, np.nan)
         good = ~failed
         if good.any():
@@ -211,9 +270,14 @@ class ExcitationProblem:
         f = np.where(failed, s.failure_penalty,
                      j + s.cadence_penalty_weight * self.n_points * (excess / s.cadence_band_rpm
                                                                       + (excess / s.cadence_band_rpm) ** 2))
+        if steady_on:
+            e = ss_excess / s.steady_state_band
+            f = np.where(failed, f, f + s.steady_state_penalty_weight * self.n_points * (e + e ** 2))
         self.n_failed += int(failed.sum())
         self.n_out_of_band += int(np.count_nonzero(excess > 0))
-        self.last_info = EvaluationInfo(j=j, cadence_rpm=cadence, failed=failed, out_of_band=excess > 0)
+        self.n_not_steady += int(np.count_nonzero(ss_excess > 0))
+        self.last_info = EvaluationInfo(j=j, cadence_rpm=cadence, failed=failed, out_of_band=excess > 0,
+                                        delta_ke_fraction=frac, not_steady=ss_excess > 0)
         return f
 
     def __call__(self, Z, /) -> np.ndarray:

@@ -99,8 +99,9 @@ class OptimizationResult:
     message : str
     n_eval, n_wasted, n_temperatures : int
         Sequential evaluations, discarded speculative evaluations, completed temperatures.
-    n_failed, n_out_of_band : int
-        Penalised candidates of this session.
+    n_failed, n_out_of_band, n_not_steady : int
+        Penalised candidates (failed, cadence outside its band, not at steady state), over all sessions of a
+        resumed run (the checkpoint carries the counters).
     seed : int
     wall_time_s : float
         Over all sessions of a resumed run.
@@ -121,6 +122,7 @@ class OptimizationResult:
     n_temperatures: int
     n_failed: int
     n_out_of_band: int
+    n_not_steady: int
     seed: int
     wall_time_s: float
     resumed: bool
@@ -234,17 +236,19 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
         ck = load_checkpoint(checkpoint_path)
         check_fingerprint(ck["fingerprint"], fp)
         state = ck["anneal_state"]
+        problem.set_counters(ck["counters"])
         wall_before = float(ck["wall_time_s"])
         logger.info("resuming from %s: %d evaluations, %d temperatures done", checkpoint_path, state["n_eval"],
                     state["n_temperatures"])
     rng = np.random.default_rng(seed)
     t_start = time.perf_counter()
-    last = {"state": state}
+    last = {"state": state, "counters": problem.counters()}  # counters as of the last boundary state
 
     def on_checkpoint(st: dict):
         last["state"] = st
+        last["counters"] = problem.counters()
         if checkpoint_path is not None:
-            save_checkpoint(checkpoint_path, make_checkpoint(st, fingerprint=fp,
+            save_checkpoint(checkpoint_path, make_checkpoint(st, fingerprint=fp, counters=problem.counters(),
                                                              wall_time_s=wall_before + time.perf_counter() - t_start))
         return stop_after_temperatures is not None and st["n_temperatures"] >= stop_after_temperatures
 
@@ -265,26 +269,30 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
     except KeyboardInterrupt:
         if checkpoint_path is not None and last["state"] is not None:
             save_checkpoint(checkpoint_path, make_checkpoint(
-                last["state"], fingerprint=fp, wall_time_s=wall_before + time.perf_counter() - t_start))
+                last["state"], fingerprint=fp, counters=last["counters"],
+                wall_time_s=wall_before + time.perf_counter() - t_start))
         n = last["state"]["n_eval"] if last["state"] else 0
         raise OptimizationInterrupted(checkpoint_path, n) from None
     wall = wall_before + time.perf_counter() - t_start
-    n_failed, n_oob = problem.n_failed, problem.n_out_of_band
+    counters = problem.counters()
     # Re-evaluate the best point once for its raw criterion and cadence (deterministic, not counted in n_eval).
     x_best = problem.expand(res.x)
     best_sim = simulate_batch(to_model_vector(x_best[None, :]))
     problem.penalised(x_best[None, :], best_sim)
     info = problem.last_info
     if checkpoint_path is not None:
-        boundary = last["state"] if res.status is not AnnealStatus.CONVERGED else res.state
+        converged = res.status is AnnealStatus.CONVERGED
+        boundary = res.state if converged else last["state"]
         final = {"status": res.status.value, "message": res.message, "x_free": [float(v) for v in res.x],
                  "f": float(res.f), "n_eval": int(res.n_eval), "n_wasted": int(res.n_wasted),
                  "n_temperatures": int(res.n_temperatures)}
-        save_checkpoint(checkpoint_path, make_checkpoint(boundary, fingerprint=fp, wall_time_s=wall, final=final))
+        save_checkpoint(checkpoint_path, make_checkpoint(boundary, fingerprint=fp, wall_time_s=wall, final=final,
+                                                         counters=counters if converged else last["counters"]))
     return OptimizationResult(x=to_model_vector(x_best), f=float(res.f), j=float(info.j[0]),
                               cadence_rpm=float(info.cadence_rpm[0]), status=res.status.value, message=res.message,
                               n_eval=int(res.n_eval), n_wasted=int(res.n_wasted),
-                              n_temperatures=int(res.n_temperatures), n_failed=n_failed, n_out_of_band=n_oob,
+                              n_temperatures=int(res.n_temperatures), n_failed=counters["n_failed"],
+                              n_out_of_band=counters["n_out_of_band"], n_not_steady=counters["n_not_steady"],
                               seed=int(seed), wall_time_s=float(wall), resumed=bool(resume),
                               tracked=np.asarray(best_sim.tracked, dtype=float)[0], anneal=res)
 
