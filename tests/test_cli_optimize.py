@@ -84,6 +84,13 @@ def test_cli_writes_the_result_folder_and_resumes(tmp_path, toy):
     assert res["criterion"] == "J7" and res["status"] == "maxevl" and res["n_eval"] == 300 and res["seed"] == 2
     assert res["configuration"]["anneal"]["t0"] == 50.0 and res["configuration"]["anneal"]["maxevl"] == 300
     assert "cyclecli" in res["versions"]
+    # the steady-state constraint is on by default; its counter is recorded beside the others, and the
+    # checkpoint carries the same counters
+    assert res["configuration"]["problem"]["steady_state_band"] == 0.02
+    assert res["configuration"]["problem"]["steady_state_penalty_weight"] > 0
+    ck = json.loads((out / "checkpoint.json").read_text())
+    assert isinstance(res["n_not_steady"], int) and set(ck["counters"]) == {"n_failed", "n_out_of_band",
+                                                                             "n_not_steady"}
     df, meta = read_table(out / "tracking.parquet", kind="tracking_result")
     assert set(df["quantity"]) == set(TRACKED_QUANTITIES) and len(df) == 700
     rms = pd.read_csv(out / "rms_errors.csv")

@@ -6,7 +6,8 @@ Output folder (docs/design.md section 5)::
     tracking.parquet     kind tracking_result: quantity, crank_angle_deg, simulated, target_mean, target_sd
     rms_errors.csv       quantity,rms,unit,rms_pct_of_range,rms_sd_units; rows as Table 2 of NH98, then the
                          total of the normalised forms (no physical total across units)
-    result.json          criterion, J, status, n_eval, wall time, seed, configuration, versions, bike_fit (hip
+    result.json          criterion, J, status, n_eval, penalty counters (n_failed, n_out_of_band, n_not_steady),
+                         wall time, seed, configuration, versions, bike_fit (hip
                          position, crank length, their sources and the loop check), energetics of the 4th
                          revolution (cyclecli.model.energetics) (written last)
     simulation.parquet   kind simulation_result: the last revolution, muscle rows (muscle, group, crank_angle_deg,
