@@ -9,6 +9,7 @@ import sys
 import click
 
 from cyclecli.cli._common import MIRROR_LOGGER_NAME, console, final_path, say, say_wrote
+from cyclecli.io.optimize_results import ResumeMode
 
 logger = logging.getLogger(__name__)
 
@@ -91,7 +92,15 @@ class _ProgressView:
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Parallel workers of the batch simulations (numba threads, or processes with backend = "
                    "\"processes\" in the config) [default: all cores]. Results do not depend on it.")
-@click.option("--resume", is_flag=True, help="Continue the run whose checkpoint.json is in --out.")
+@click.option("--resume", "resume", type=click.Choice([m.value for m in ResumeMode]), is_flag=False,
+              flag_value=ResumeMode.ALWAYS.value, default=ResumeMode.NEVER.value, show_default=True,
+              help="What to do with an earlier run in --out. never (option absent): refuse a folder holding a "
+                   "checkpoint or results; --resume (= always): continue its checkpoint.json, an error if there "
+                   "is none; --resume auto: continue a checkpoint if there is one, else start (for job arrays "
+                   "and schedulers). A checkpoint of other settings is always refused.")
+@click.option("--force", is_flag=True,
+              help="Start over in --out: DELETES its checkpoint.json and the result files of an earlier run, "
+                   "finished or not (a warning names them). Cannot be combined with --resume.")
 @click.option("--emg-weight-reading", type=click.Choice(["time_steps", "all_points"]), default=None,
               help="What n is in the J7 EMG weight W = n/(2 nmus) of NH98: time_steps (n = grid points of one "
                    "quantity, W = 6.25) or all_points (n = quantities x grid points, W = 43.75 for J7) "
@@ -99,11 +108,12 @@ class _ProgressView:
 @click.option("--config", "config", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="Configuration TOML: schedule [anneal], bounds and penalties [problem], revolutions, model, "
                    "initial excitations (see docs/optimize.md).")
-def command(targets, criterion, out, maxevl, seed, workers, resume, emg_weight_reading, config):
+def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_weight_reading, config):
     """Anneal the 27 excitation parameters (onset, offset, magnitude of 9 groups) to track the targets.
 
-    Goffe et al. (1994) simulated annealing; a checkpoint is written after every temperature, Ctrl-C stops
-    cleanly and --resume continues to exactly the result of an uninterrupted run with the same seed.
+    Goffe et al. (1994) simulated annealing; a checkpoint is written (durably) after every temperature,
+    Ctrl-C stops cleanly and --resume continues to exactly the result of an uninterrupted run with the same
+    seed, counters included, even after a kill -9.
     """
     from cyclecli.io.optimize_results import load_optimize_config, run_optimize
     from cyclecli.optimize.run import OptimizationInterrupted
@@ -112,8 +122,8 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, emg_weight_r
     try:
         with _ProgressView(budget) as view:
             result, paths = run_optimize(targets, out, criterion=criterion, config_path=config, seed=seed,
-                                         workers=workers, maxevl=maxevl, resume=resume, progress=view,
-                                         emg_weight_reading=emg_weight_reading)
+                                         workers=workers, maxevl=maxevl, resume=ResumeMode(resume), force=force,
+                                         progress=view, emg_weight_reading=emg_weight_reading)
     except OptimizationInterrupted as exc:
         say(f"interrupted after {exc.n_eval} evaluations; checkpoint {final_path(exc.checkpoint_path)}; "
             "continue with --resume")

@@ -1,55 +1,28 @@
-"""Atomic file output: write to a temporary file in the target folder, then rename.
+"""Atomic, durable file output: write to a temporary file in the target folder, fsync, rename, fsync the folder.
 
-A crash or a user error never leaves a half-written output behind.
+A crash, a power loss or a user error never leaves a half-written or empty output behind. The mechanism lives in
+:mod:`cyclecli.durable` (standard library only, shared with the optimiser's checkpoints); this module is the
+I/O layer's entry point to it.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
-import tempfile
 from pathlib import Path
 
+from cyclecli.durable import atomic_path, write_bytes_durable, write_text_durable
 
-@contextlib.contextmanager
-def atomic_path(path, /):
-    """Yield a temporary path next to ``path``; on success it is renamed onto ``path``, on error removed.
-
-    Examples
-    --------
-    >>> with atomic_path(out) as tmp:          # doctest: +SKIP
-    ...     table.to_parquet(tmp)
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    # mkstemp creates the file 0600; outputs follow the user's umask like any other file they write
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+__all__ = ["atomic_path", "file_sha256", "write_bytes_atomic", "write_text_atomic"]
 
 
 def write_text_atomic(path, text: str, /) -> Path:
-    """Write ``text`` to ``path`` atomically (UTF-8)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return Path(path)
+    """Write ``text`` to ``path`` atomically and durably (UTF-8)."""
+    return write_text_durable(path, text)
 
 
 def write_bytes_atomic(path, data: bytes, /) -> Path:
-    """Write ``data`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
+    """Write ``data`` to ``path`` atomically and durably."""
+    return write_bytes_durable(path, data)
 
 
 def file_sha256(path, /) -> str:

@@ -14,6 +14,11 @@ Output folder (docs/design.md section 5)::
                          time_s, force_N, power_W, activation, ...) of the optimal solution
     checkpoint.json      the annealer's state (resume with --resume)
 
+A folder that holds a checkpoint or result files of an earlier run is never reused silently
+(:class:`ResumeMode`): ``never`` refuses it, ``always`` continues its checkpoint, ``auto`` continues a
+checkpoint if there is one and starts otherwise; ``force`` deletes what is there (naming it in a warning) and
+starts over.
+
 Configuration file (``--config``, strict TOML; every key optional, defaults as listed)::
 
     revolutions = 4             # simulated revolutions per evaluation; criteria use the last
@@ -43,7 +48,9 @@ A user criterion file::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import enum
 import json
 import logging
 import math
@@ -89,6 +96,21 @@ Hull 1998, Fig. 5; Raasch et al. 1997)."""
 
 INITIAL_MAGNITUDE = 0.3
 """Starting magnitude of every group when no initial excitations file is given."""
+
+
+class ResumeMode(enum.Enum):
+    """What ``cyclecli optimize`` does with an output folder that holds an earlier run (``--resume``).
+
+    ``never`` (no ``--resume``): refuse a folder holding a checkpoint or result files (exit 2, naming
+    ``--resume`` and ``--force``). ``always`` (bare ``--resume``): continue the checkpoint; refuse when there
+    is none. ``auto``: continue the checkpoint when there is one, start when the folder holds no earlier run
+    (for job arrays and schedulers that re-submit the same command). A checkpoint of another problem is refused
+    in every mode, never overwritten.
+    """
+
+    NEVER = "never"
+    ALWAYS = "always"
+    AUTO = "auto"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -343,8 +365,9 @@ def _check_grid(targets: TrackingTargets, path, /) -> int:
 
 
 def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, seed: int = 0,
-                 workers: int | None = None, maxevl: int | None = None, resume: bool = False, progress=None,
-                 simulator=None, simulate_best=None, emg_weight_reading: str | None = None):
+                 workers: int | None = None, maxevl: int | None = None, resume: ResumeMode | bool = False,
+                 force: bool = False, progress=None, simulator=None, simulate_best=None,
+                 emg_weight_reading: str | None = None):
     """Read the inputs, run :func:`cyclecli.optimize.run.optimize`, write the output folder.
 
     Parameters
@@ -363,8 +386,12 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
         Worker processes (default: all cores).
     maxevl : int, optional
         Overrides ``[anneal] maxevl``.
-    resume : bool
-        Continue from ``out_dir/checkpoint.json``.
+    resume : ResumeMode or bool
+        What to do with an earlier run in ``out_dir`` (see :class:`ResumeMode`); True means ``always``, False
+        ``never``.
+    force : bool
+        Start over: delete ``checkpoint.json`` and the result files of an earlier run in ``out_dir`` first
+        (logged as a warning naming them). Excludes ``resume``.
     progress : callable, optional
         ``progress(AnnealProgress)`` after every sweep.
     simulator : callable, optional
@@ -438,10 +465,8 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     batch_size = config.batch_size or workers
     out = Path(out_dir)
     ck = resume_checkpoint_path(out)
-    if resume and not ck.exists():
-        raise UserInputError("no checkpoint to resume from (run without --resume first)", path=ck)
-    if not resume and ck.exists():
-        logger.warning("%s exists and is overwritten (use --resume to continue that run)", ck)
+    resume = _decide_resume(out, ck, ResumeMode(resume) if isinstance(resume, ResumeMode) else
+                            (ResumeMode.ALWAYS if resume else ResumeMode.NEVER), force=force)
     out.mkdir(parents=True, exist_ok=True)
     fit_kw = {} if fit is None else {"bike_fit": fit}
     evaluator = (ParallelBatchEvaluator(ModelBatchSimulator(model_path, revolutions=config.revolutions,
@@ -454,7 +479,7 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
                           batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
                           model_sha256=model_digest(model_path, bike_fit=fit) if simulator is None else None)
     except CheckpointMismatch as exc:
-        raise UserInputError(str(exc), path=ck, key=exc.key) from None
+        raise UserInputError(f"{exc} (or --force to start over)", path=ck, key=exc.key) from None
     except ValueError as exc:
         if resume:
             raise UserInputError(f"cannot resume: {exc}", path=ck) from None
@@ -527,6 +552,59 @@ def _bike_fit(model_path, config: OptimizeConfig, raw_targets, config_path, /):
     values = {"hip_x_m": fit.hip_x_m, "hip_y_m": fit.hip_y_m, "crank_length_m": fit.crank_length_m}
     # None when the run rides the model file's own fit (the model and its digest are then the file's)
     return (None if values == model_fit else values), record
+
+
+def earlier_run_files(out_dir, /) -> list[Path]:
+    """Files of an earlier ``optimize`` run in ``out_dir``: ``checkpoint.json``, :data:`RESULT_FILES`, and
+    temporary files a killed process left behind.
+    """
+    from cyclecli.durable import stale_temporaries
+
+    out = Path(out_dir)
+    names = ("checkpoint.json", *RESULT_FILES)
+    found = [out / n for n in names if (out / n).exists()]
+    return found + [t for n in names for t in stale_temporaries(out / n)]
+
+
+def _decide_resume(out: Path, ck: Path, mode: ResumeMode, /, *, force: bool) -> bool:
+    """Apply :class:`ResumeMode` and ``force`` to the output folder; True to resume from ``ck``."""
+    earlier = earlier_run_files(out)
+    visible = [p for p in earlier if not p.name.startswith(".")]
+    if force:
+        if mode is not ResumeMode.NEVER:
+            raise UserInputError("--force starts over and --resume continues: give one of them", key="force")
+        if visible:
+            what = ""
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                done = json.loads((out / "result.json").read_text(encoding="utf-8"))
+                what = f" (including the finished result: status {done['status']}, J = {done['J']})"
+            logger.warning("--force: deleting the earlier run in %s%s: %s", out, what,
+                           ", ".join(p.name for p in visible))
+        for p in earlier:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+        return False
+    if mode is ResumeMode.ALWAYS and not ck.exists():
+        raise UserInputError("no checkpoint to resume from (run without --resume first, or use --resume auto)",
+                             path=ck)
+    if mode is ResumeMode.NEVER and visible:
+        kind = ("the checkpoint of an earlier run" if ck.exists() else
+                f"the results of an earlier run ({', '.join(p.name for p in visible)})")
+        raise UserInputError(f"holds {kind}: continue it with --resume, or start over with --force (deletes it)",
+                             path=out)
+    if mode is ResumeMode.AUTO and not ck.exists():
+        if visible:
+            raise UserInputError(f"holds results of an earlier run ({', '.join(p.name for p in visible)}) but no "
+                                 "checkpoint to continue: use another --out, or --force to start over",
+                                 path=out)
+        logger.info("--resume auto: no checkpoint in %s, starting a new run", out)
+    # temporaries of a process killed while writing: never read (the files beside them are complete)
+    for p in earlier:
+        if p.name.startswith("."):
+            logger.info("removing %s, left by an interrupted write", p)
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+    return ck.exists()
 
 
 def model_digest(model_path=None, /, *, bike_fit: dict | None = None) -> str:

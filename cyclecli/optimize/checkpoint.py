@@ -13,21 +13,24 @@ Layout (``format`` = ``"cyclecli-optimize-checkpoint"``, ``version`` = 1)::
 The evaluation budget MAXEVL is not part of the fingerprint: a run stopped by MAXEVL can be resumed with a larger
 budget and then continues exactly as an uninterrupted run with that budget would have.
 
-The atomic write (temporary file in the same folder, then :func:`os.replace`) is done with the standard library
-here because the core may not import the I/O layer.
+``counters`` are the objective's counts at the moment of ``anneal_state``, so that a resumed run reports the
+same totals as an uninterrupted one (a damaged entry is refused).
+
+The write is :func:`cyclecli.durable.write_text_durable` (temporary file, fsync, rename, fsync of the folder):
+the same helper as every other output, in a standard-library module because the core may not import the I/O
+layer. A kill or a power loss during a write leaves the previous checkpoint intact.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from cyclecli.durable import write_text_durable
 
 FORMAT = "cyclecli-optimize-checkpoint"
 VERSION = 1
@@ -60,22 +63,8 @@ def make_checkpoint(anneal_state: dict, /, *, fingerprint: dict, wall_time_s: fl
 
 
 def save_checkpoint(path, checkpoint: dict, /) -> Path:
-    """Write ``checkpoint`` as JSON to ``path`` atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(checkpoint, indent=1, allow_nan=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``checkpoint`` as JSON to ``path`` atomically and durably (see the module docstring)."""
+    return write_text_durable(path, json.dumps(checkpoint, indent=1, allow_nan=True))
 
 
 def load_checkpoint(path, /) -> dict:
@@ -100,6 +89,12 @@ def load_checkpoint(path, /) -> dict:
     for key in ("fingerprint", "anneal_state", "wall_time_s", "counters"):
         if key not in d:
             raise ValueError(f"checkpoint lacks '{key}'")
+    if not isinstance(d["fingerprint"], dict) or not isinstance(d["anneal_state"], dict):
+        raise ValueError("checkpoint's fingerprint and anneal_state must be objects")
+    counters = d["counters"]
+    if not (isinstance(counters, dict) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                                               for v in counters.values())):
+        raise ValueError("checkpoint's counters must be non-negative integers")
     return d
 
 

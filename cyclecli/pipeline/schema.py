@@ -161,7 +161,7 @@ RESERVED_OPTIONS = {
     "sample_data": {"out"},
     "process": {"out", "trials"},
     "inverse_dynamics": {"out", "emg_timing", "processed"},
-    "optimize": {"out", "targets", "criterion", "resume"},
+    "optimize": {"out", "targets", "criterion", "resume", "force"},
     "report": {"out", "targets", "result_dirs", "results"},
 }
 """Command options the pipeline sets itself; a stage table may not set them."""

@@ -231,7 +231,8 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
                 crit_arg = str(crit_path)
 
             def run_optimize(d, resume, a=args, c=crit_arg, t=tdir):
-                res = ["--resume"] if resume and (d / "checkpoint.json").exists() else []
+                # an interrupted stage's folder is continued if it holds a checkpoint (a fresh one is empty)
+                res = ["--resume", "auto"] if resume else []
                 invoke_command("optimize", ["--targets", str(t), "--criterion", c, *a, *res, "--out", str(d)],
                                source=src)
 
