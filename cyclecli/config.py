@@ -14,6 +14,7 @@ Nested dataclass fields are filled from nested tables. A field without a default
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 import types
 import typing
@@ -32,6 +33,49 @@ def load_toml(path, /) -> dict:
         raise UserInputError("file not found", path=path) from None
     except tomllib.TOMLDecodeError as exc:
         raise UserInputError(f"invalid TOML: {exc}", path=path) from None
+
+
+_TABLE_HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+_KEY_LINE = re.compile(r"^\s*([A-Za-z0-9_\-\.\"' ]+?)\s*=")
+
+
+def key_line(path, key: str, /) -> int | None:
+    """1-based line of the dotted ``key`` (``"trial.height_m"``) or table (``"trial"``) in a TOML file, or None.
+
+    A plain scan of table headers and ``key =`` lines (bare keys only; enough to point a user at the line of a
+    value that failed validation: the value itself has already been parsed by :mod:`tomllib`).
+    """
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    parts = key.split(".")
+    table: list[str] = []
+    for i, line in enumerate(lines, start=1):
+        m = _TABLE_HEADER.match(line)
+        if m:
+            table = [t.strip().strip("\"'") for t in m.group(1).split(".")]
+            if table == parts:
+                return i
+            continue
+        m = _KEY_LINE.match(line)
+        if m and table + [k.strip().strip("\"'") for k in m.group(1).split(".")] == parts:
+            return i
+    return None
+
+
+def with_line(exc: UserInputError, /) -> UserInputError:
+    """``exc`` with the line of its key appended when the key can be found in its file (else ``exc`` itself)."""
+    if exc.path is None or exc.key is None or "line " in exc.detail:
+        return exc
+    line = key_line(exc.path, exc.key)
+    if line is None:  # a missing key: point at its table
+        parent = exc.key.rsplit(".", 1)[0] if "." in exc.key else None
+        line = key_line(exc.path, parent) if parent else None
+        if line is None:
+            return exc
+        return UserInputError(f"{exc.detail} (in the table at line {line})", path=exc.path, key=exc.key)
+    return UserInputError(f"{exc.detail} (line {line})", path=exc.path, key=exc.key)
 
 
 def from_mapping(cls, mapping, /, *, source=None, section: str = ""):

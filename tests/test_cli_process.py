@@ -234,3 +234,88 @@ def test_documented_config_is_the_default(tmp_path):
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(block)
     assert build_config(cfg) == ProcessConfig()
+
+
+# --- issue 16: nothing skipped silently ----------------------------------------------------------------------
+
+def _folder_with_three_riders(tmp_path):
+    src = tmp_path / "in"
+    for k in (1, 2, 3):
+        write_trial(src, name=f"r{k}", trial=SyntheticTrial(trial_id=f"R{k}", subject_id=f"S{k}"))
+    (src / "notes.txt").write_text("lab notes\n")
+    (src / "pipeline.toml").write_text("[process]\nmarker_cutoff_hz = 8.0\n")
+    return src
+
+
+def test_toml_syntax_error_in_folder_is_an_error_with_file_and_line(tmp_path):
+    """Was: skipped with an INFO log only -v showed, exit 0 with the other riders (issue 16)."""
+    src = _folder_with_three_riders(tmp_path)
+    bad = src / "r2.toml"
+    text = bad.read_text()
+    line = text.splitlines().index("[files]") + 1
+    bad.write_text(text.replace("[files]", "[files"))
+    out = tmp_path / "out"
+    r = _run(src, "--out", out)
+    assert r.exit_code == 2, r.output
+    assert "r2.toml" in r.stderr and f"line {line}" in r.stderr and "Traceback" not in r.output
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_invalid_trial_table_in_folder_is_an_error_with_line(tmp_path):
+    src = _folder_with_three_riders(tmp_path)
+    bad = src / "r3.toml"
+    text = bad.read_text()
+    line = next(i for i, s in enumerate(text.splitlines(), 1) if s.startswith("height_m"))
+    bad.write_text("\n".join("height_m = 17.5" if i == line else s
+                             for i, s in enumerate(text.splitlines(), 1)) + "\n")
+    r = _run(src, "--out", tmp_path / "out")
+    assert r.exit_code == 2 and "r3.toml" in r.stderr and "trial.height_m" in r.stderr
+    assert f"line {line}" in r.stderr
+
+
+def test_skip_invalid_warns_and_records_everything(tmp_path):
+    src = _folder_with_three_riders(tmp_path)
+    bad = src / "r2.toml"
+    bad.write_text(bad.read_text().replace("[files]", "[files"))
+    out = tmp_path / "out"
+    r = _run(src, "--out", out, "--skip-invalid")
+    assert r.exit_code == 0, r.output
+    flat = "".join(r.output.split())
+    assert "r2.toml" in flat and "SKIPPED" in flat and "skipped(--skip-invalid)" in flat
+    assert "skippinginvalidtrialmetadata" in flat  # the warning, shown without -v
+    assert sorted(p.name for p in out.iterdir()) == ["R1.cycles.parquet", "R1.timeseries.parquet",
+                                                      "R3.cycles.parquet", "R3.timeseries.parquet"]
+    for f in ("R1.timeseries.parquet", "R3.cycles.parquet"):
+        _, meta = read_processed_cycles(out / f) if "cycles" in f else read_processed_timeseries(out / f)
+        inputs = meta["inputs"]
+        assert [s["path"] for s in inputs["invalid_skipped"]] == [str(bad)]
+        assert "line" in inputs["invalid_skipped"][0]["reason"]
+        ignored = {s["path"]: s["reason"] for s in inputs["ignored"]}
+        assert "[trial]" in ignored[str(src / "pipeline.toml")] and str(src / "notes.txt") in ignored
+        read = set(inputs["read"])
+        assert {str(src / "r1.toml"), str(src / "r1.video.csv"), str(src / "r1.analog.csv"),
+                str(src / "r3.analog.csv")} <= read
+        # every entry of the folder is accounted for exactly once: read, ignored or skipped (r2's data files,
+        # never read, are ignored)
+        entries = {str(p) for p in src.iterdir()}
+        assert entries == read | set(ignored) | {str(bad)} and not read & set(ignored)
+
+
+def test_skip_invalid_also_skips_unreadable_data_files(tmp_path):
+    src = _folder_with_three_riders(tmp_path)
+    (src / "r1.video.csv").write_text("time_s,asis_x\n0.0,1.0\n")
+    out = tmp_path / "out"
+    assert _run(src, "--out", out).exit_code == 2
+    r = _run(src, "--out", out, "--skip-invalid")
+    assert r.exit_code == 0, r.output
+    _, meta = read_processed_timeseries(out / "R2.timeseries.parquet")
+    assert [s["path"] for s in meta["inputs"]["invalid_skipped"]] == [str(src / "r1.toml")]
+    assert "r1.video.csv" in meta["inputs"]["invalid_skipped"][0]["reason"]
+
+
+def test_skip_invalid_with_nothing_valid_is_an_error(tmp_path):
+    src = tmp_path / "in"
+    t = write_trial(src, name="only")
+    t.write_text(t.read_text().replace("[files]", "[files"))
+    r = _run(src, "--out", tmp_path / "out", "--skip-invalid")
+    assert r.exit_code == 2 and "only.toml" in r.stderr and "invalid" in r.stderr

@@ -56,15 +56,21 @@ def build_config(config_path=None, /, **overrides):
               help="Flag cycles whose cadence or mean power deviates from the trial mean by more than this "
                    "fraction [default 0.10].")
 @click.option("--max-gap-fill-s", type=float, help="Longest marker/analog gap filled by spline, s [default 0.1].")
+@click.option("--skip-invalid", is_flag=True,
+              help="Skip (with a warning) trials whose metadata TOML or data files cannot be read or validated, "
+                   "instead of stopping with an error; the summary table and the output metadata list them.")
 def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, force_cutoff_hz, filter_convention,
-            n_points, max_deviation, max_gap_fill_s):
+            n_points, max_deviation, max_gap_fill_s, skip_invalid):
     """Filter, differentiate and cut raw trials into crank cycles.
 
     INPUTS are trial metadata TOML files (docs/data-formats.md) or folders of them. Every trial is read and
-    processed before anything is written, so a bad trial leaves no output behind.
+    processed before anything is written, so a bad trial leaves no output behind. In a folder, every *.toml
+    with a [trial] table is a trial; a *.toml that is not valid TOML or whose metadata fail validation is an
+    error (the file and line) unless --skip-invalid. The output metadata record the files read, ignored and
+    skipped, and why.
     """
     from cyclecli.io.processed import config_to_dict, write_processed
-    from cyclecli.io.trial import discover_trials, read_trial
+    from cyclecli.io.trial import read_trial, scan_trials
     from cyclecli.processing.process import process_trial
 
     if out_dir.exists() and not out_dir.is_dir():
@@ -74,11 +80,19 @@ def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, f
         force_cutoff_hz=force_cutoff_hz, n_points=n_points, max_gap_fill_s=max_gap_fill_s,
         filter_convention=None if filter_convention is None else FilterConvention(filter_convention),
         max_cadence_deviation=max_deviation, max_power_deviation=max_deviation)
-    trials = discover_trials(inputs)
+    found = scan_trials(inputs, skip_invalid=skip_invalid)
     results, seen = [], {}
-    with progress_bar("process", total=len(trials)) as advance:
-        for path in trials:
-            raw = read_trial(path, checks=cfg.checks)
+    with progress_bar("process", total=len(found.trials)) as advance:
+        for path in found.trials:
+            try:
+                raw = read_trial(path, checks=cfg.checks)
+            except UserInputError as exc:
+                if not skip_invalid:
+                    raise
+                log.warning("skipping trial that cannot be read (--skip-invalid): %s", exc)
+                found = found.with_invalid(path, str(exc))
+                advance()
+                continue
             tid = raw.info.trial_id
             if tid in seen:
                 raise UserInputError(f"trial_id '{tid}' also used by {seen[tid]}; output names would collide",
@@ -86,16 +100,22 @@ def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, f
             seen[tid] = path
             results.append((raw, process_trial(raw, config=cfg)))
             advance()
+    if not results:
+        first = found.invalid[0]
+        raise UserInputError(f"no trial could be read; {len(found.invalid)} skipped as invalid, the first: "
+                             f"{first.reason}", path=first.path)
     params = config_to_dict(cfg)
+    read = {f: h for raw, _ in results for f, h in raw.input_sha256.items()}
+    inputs_record = found.to_dict(read)
     written = []
     for raw, res in results:
         written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256,
-                                   events=raw.events)
-    _summary(results)
+                                   events=raw.events, inputs=inputs_record)
+    _summary(results, found.invalid)
     say_wrote(*written)
 
 
-def _summary(results) -> None:
+def _summary(results, invalid=()) -> None:
     from rich.table import Table
 
     table = Table(title="processed trials", show_lines=False)
@@ -108,4 +128,9 @@ def _summary(results) -> None:
                       str(s["n_rejected_power"]), f"{s['mean_cadence_rpm']:.1f}", f"{s['mean_power_W']:.1f}",
                       f"{1e3 * s['hip_joint_centre_range_m']['x']:.1f} / "
                       f"{1e3 * s['hip_joint_centre_range_m']['y']:.1f}")
+    for f in invalid:
+        table.add_row(f"[yellow]{Path(f.path).name}[/yellow]", "[yellow]SKIPPED[/yellow]", "", "", "", "", "",
+                      f"[yellow]invalid: {f.reason}[/yellow]")
+    if invalid:
+        table.caption = f"{len(invalid)} invalid trial file(s) skipped (--skip-invalid)"
     console.print(table)

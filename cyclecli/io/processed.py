@@ -5,7 +5,9 @@
 
 Both carry in their metadata ``subject`` (the raw ``[trial]`` table), ``parameters`` (the processing
 configuration), ``provenance`` (input file SHA-256s and the cyclecli version), ``n_cycles``, ``n_accepted`` and
-the processing summary (rejections by cadence and power, hip joint centre motion, filled gaps).
+the processing summary (rejections by cadence and power, hip joint centre motion, filled gaps), and ``inputs``
+(written by ``cyclecli process``: the trials, every file read with its SHA-256, the entries of the input folders
+that were ignored and the trials skipped as invalid with ``--skip-invalid``, each with the reason).
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ def processed_frames(result: ProcessedTrial, /):
 
 
 def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, input_sha256: dict,
-                    events=()) -> tuple[Path, Path]:
+                    events=(), inputs: dict | None = None) -> tuple[Path, Path]:
     """Write the two processed files of a trial atomically; returns their paths.
 
     Parameters
@@ -113,6 +115,9 @@ def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, inp
         Input file -> SHA-256.
     events : sequence of (context, label, time_s), optional
         The raw trial's events (``RawTrial.events``), stored in the metadata as ``events``.
+    inputs : dict, optional
+        What the ``process`` run read, ignored and skipped, and why
+        (:meth:`cyclecli.io.trial.TrialDiscovery.to_dict`); stored as ``inputs`` in the metadata.
     """
     ts_path, cyc_path = output_paths(out_dir, result.info.trial_id)
     ts, cycles = processed_frames(result)
@@ -120,6 +125,7 @@ def write_processed(result: ProcessedTrial, out_dir, /, *, parameters: dict, inp
     meta = {"subject": dataclasses.asdict(result.info), "parameters": parameters,
             "events": [{"context": c, "label": lab, "time_s": float(t)} for c, lab, t in events],
             "provenance": {"input_sha256": dict(input_sha256), "cyclecli_version": __version__},
+            **({} if inputs is None else {"inputs": inputs}),
             **result.summary(),
             "cycles": {"start_time_s": cyc.start_time_s.tolist(), "end_time_s": cyc.end_time_s.tolist(),
                        "cadence_rpm": result.cadence_rpm.tolist(), "mean_power_W": result.mean_power_W.tolist(),

@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from cyclecli.config import from_mapping, load_toml
+from cyclecli.config import from_mapping, load_toml, with_line
 from cyclecli.conventions import MARKERS
 from cyclecli.errors import UserInputError
 from cyclecli.io.atomic import file_sha256
@@ -108,9 +108,19 @@ ANGLE_SCALE_TO_RAD = {"rad": 1.0, "deg": np.pi / 180.0}
 
 
 def read_metadata(path, /) -> TrialMetadata:
-    """Read and strictly validate a raw trial's metadata TOML (unknown tables or keys are errors)."""
+    """Read and strictly validate a raw trial's metadata TOML (unknown tables or keys are errors).
+
+    Errors name the file, the key and, where the key is in the file, its line.
+    """
     path = Path(path)
     raw = load_toml(path)
+    try:
+        return _validate_metadata(raw, path)
+    except UserInputError as exc:
+        raise with_line(exc) from None
+
+
+def _validate_metadata(raw: dict, path: Path) -> TrialMetadata:
     for table in ("trial", "files", "units"):
         if table not in raw:
             raise UserInputError(f"missing table [{table}]", path=path, key=table)
@@ -230,30 +240,112 @@ def read_trial(path, /, *, checks: TrialChecks | None = None) -> RawTrial:
                     input_sha256={str(f): file_sha256(f) for f in files}, events=events)
 
 
-def discover_trials(paths, /) -> list[Path]:
-    """Trial metadata files from a list of TOML files and/or folders.
+@dataclasses.dataclass(frozen=True)
+class SkippedFile:
+    """A file of an input folder that was not read as a trial, and why."""
 
-    A folder contributes every ``*.toml`` directly in it that has a ``[trial]`` table (other TOML files, such
-    as pipelines or excitation files, are skipped). The result is sorted per folder and free of duplicates.
+    path: str
+    reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialDiscovery:
+    """What :func:`scan_trials` found in the inputs of ``cyclecli process``.
+
+    Attributes
+    ----------
+    trials : tuple of Path
+        Trial metadata files to read, in order, free of duplicates.
+    ignored : tuple of SkippedFile
+        Entries of input folders that are not trial metadata: valid TOML without a ``[trial]`` table (pipelines,
+        excitation files), other files (data files are listed here too and then read through their trial's
+        ``[files]`` table), subfolders (not searched).
+    invalid : tuple of SkippedFile
+        Trial metadata that could not be parsed or validated, skipped because ``skip_invalid`` was set (without
+        it they are errors). The reason names the line where known.
     """
+
+    trials: tuple[Path, ...]
+    ignored: tuple[SkippedFile, ...] = ()
+    invalid: tuple[SkippedFile, ...] = ()
+
+    def with_invalid(self, path, reason: str, /) -> TrialDiscovery:
+        """A copy with ``path`` moved from :attr:`trials` to :attr:`invalid`."""
+        p = Path(path)
+        return dataclasses.replace(self, trials=tuple(t for t in self.trials if t != p),
+                                   invalid=(*self.invalid, SkippedFile(str(p), reason)))
+
+    def to_dict(self, read: dict | None = None) -> dict:
+        """JSON-ready record for the output metadata (``read``: file -> SHA-256 of every file actually read)."""
+        read = dict(sorted((read or {}).items()))
+        was_read = {Path(p).resolve() for p in read}
+        return {"trials": [str(t) for t in self.trials], "read": read,
+                "ignored": [dataclasses.asdict(f) for f in self.ignored if Path(f.path).resolve() not in was_read],
+                "invalid_skipped": [dataclasses.asdict(f) for f in self.invalid]}
+
+
+def discover_trials(paths, /) -> list[Path]:
+    """Trial metadata files from a list of TOML files and/or folders (strict :func:`scan_trials`)."""
+    return list(scan_trials(paths).trials)
+
+
+def scan_trials(paths, /, *, skip_invalid: bool = False) -> TrialDiscovery:
+    """Trial metadata files from a list of TOML files and/or folders, with what was left out and why.
+
+    A folder contributes every ``*.toml`` directly in it that has a ``[trial]`` table; other valid TOML files
+    (pipelines, excitation files) are ignored, and so are non-TOML files and subfolders (all recorded in
+    :attr:`TrialDiscovery.ignored`). A ``*.toml`` that is not valid TOML, or whose ``[trial]`` metadata fail
+    :func:`read_metadata`, is a :class:`UserInputError` naming the file and line; with ``skip_invalid`` it is
+    logged as a warning and recorded in :attr:`TrialDiscovery.invalid` instead. A file named explicitly must
+    be a valid trial (``skip_invalid`` applies to it too). The result is sorted per folder and free of duplicates.
+    """
+    paths = [Path(p) for p in paths]
     out: list[Path] = []
-    for p in map(Path, paths):
+    ignored: list[SkippedFile] = []
+    invalid: list[SkippedFile] = []
+
+    def reject(f: Path, exc: UserInputError):
+        if not skip_invalid:
+            raise exc
+        log.warning("skipping invalid trial metadata (--skip-invalid): %s", exc)
+        invalid.append(SkippedFile(str(f), exc.detail if exc.key is None else f"[{exc.key}] {exc.detail}"))
+
+    for p in paths:
         if p.is_dir():
             found = []
-            for f in sorted(p.glob("*.toml")):
+            for f in sorted(p.iterdir()):
+                if f.is_dir():
+                    ignored.append(SkippedFile(str(f), "subfolder (folders are not searched recursively)"))
+                    continue
+                if f.suffix.lower() != ".toml":
+                    ignored.append(SkippedFile(str(f), "not a .toml file (data files are read through their "
+                                                       "trial's [files] table)"))
+                    continue
                 try:
                     doc = load_toml(f)
-                except UserInputError:
-                    log.info("skipping %s: not valid TOML", f)
+                except UserInputError as exc:
+                    reject(f, exc)
                     continue
-                if isinstance(doc.get("trial"), dict):
-                    found.append(f)
-            if not found:
+                if "trial" not in doc:
+                    ignored.append(SkippedFile(str(f), "no [trial] table: not trial metadata"))
+                    continue
+                try:
+                    read_metadata(f)
+                except UserInputError as exc:
+                    reject(f, exc)
+                    continue
+                found.append(f)
+            if not found and not invalid:
                 raise UserInputError("no trial metadata (*.toml with a [trial] table) in this folder", path=p)
             out.extend(found)
         elif p.is_file():
             if p.suffix.lower() != ".toml":
                 raise UserInputError("expected a trial metadata .toml file or a folder", path=p)
+            try:
+                read_metadata(p)
+            except UserInputError as exc:
+                reject(p, exc)
+                continue
             out.append(p)
         else:
             raise UserInputError("file not found", path=p)
@@ -263,7 +355,11 @@ def discover_trials(paths, /) -> list[Path]:
         if r not in seen:
             seen.add(r)
             unique.append(p)
-    return unique
+    if not unique:
+        raise UserInputError(f"no valid trial metadata: all {len(invalid)} candidate(s) are invalid, the first: "
+                             f"{invalid[0].path}: {invalid[0].reason}" if invalid else "no trial metadata",
+                             path=paths[0] if len(paths) == 1 else None)
+    return TrialDiscovery(trials=tuple(unique), ignored=tuple(ignored), invalid=tuple(invalid))
 
 
 # --- readers ---------------------------------------------------------------------------------------------------
