@@ -244,3 +244,126 @@ def test_help_explains_resume_and_force():
     r = run(["--help"])
     flat = " ".join(r.output.split())
     assert "[never|always|auto]" in flat and "--resume auto" in flat and "DELETES" in flat
+
+
+# --- kill -9 at random moments, resume each time ----------------------------------------------------------
+
+_DRIVER = """
+import sys, time
+sys.path.insert(0, {tests!r})
+import cyclecli.durable as durable
+import cyclecli.io.optimize_results as optres
+import cyclecli.optimize.parallel as parallel
+from test_optimize_robust import stressed_simulate
+
+
+class SlowToy:
+    # the toy model at a few ms per simulation, so that a kill lands inside the run
+    def __init__(self, model_path=None, *, revolutions=4, n_grid=100):
+        pass
+
+    def __call__(self, X):
+        time.sleep(0.002 * len(X))
+        return stressed_simulate(X)
+
+
+real_fsync = durable.fsync_file
+
+
+def slow_disk(path):
+    # a slow disk for checkpoint writes: the temporary file lives long enough to be killed during the write
+    if ".checkpoint.json." in str(path):
+        time.sleep(0.05)
+    real_fsync(path)
+
+
+parallel.ModelBatchSimulator = SlowToy
+optres._model_simulation_table = lambda *a, **k: None
+durable.fsync_file = slow_disk
+from cyclecli.cli.main import cli
+
+cli(sys.argv[1:], prog_name="cyclecli")
+"""
+
+_VOLATILE = {"wall_time_s", "resumed", "written_at_utc"}
+
+
+def _session(driver, args, *, until, ck, rng):
+    """Run one `optimize` session; SIGKILL it when ``until`` is met. Returns (returncode, killed, during_write)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, str(driver), *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    killed = during_write = False
+    try:
+        seen, last = 0, None
+        while proc.poll() is None:
+            stamp = ck.stat().st_mtime_ns if ck.exists() else None
+            if stamp != last and stamp is not None:
+                seen, last = seen + 1, stamp
+            tmps = list(ck.parent.glob(f".{ck.name}.*.tmp")) if ck.parent.is_dir() else []
+            if (until[0] == "write" and tmps) or (until[0] == "changes" and seen >= until[1]):
+                if until[0] == "changes":
+                    time.sleep(rng.uniform(0.0, 0.1))  # somewhere inside the next temperature
+                during_write = bool(list(ck.parent.glob(f".{ck.name}.*.tmp")))
+                proc.send_signal(signal.SIGKILL)
+                killed = proc.wait() == -signal.SIGKILL
+                break
+            time.sleep(0.005)
+        proc.wait()
+        err = proc.stderr.read().decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        proc.stderr.close()
+    assert "Traceback" not in err, err
+    return proc.returncode, killed, during_write, err
+
+
+def test_sigkill_at_random_moments_and_resume_is_bit_identical(tmp_path):
+    """kill -9 three times (once during a checkpoint write), `--resume auto` each time: the same folder as an
+    uninterrupted run, counters included (issue 16)."""
+    from pathlib import Path
+
+    rng = np.random.default_rng(16)
+    targets = write_twin_targets(tmp_path / "targets")
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(CONFIG)
+    common = ["--targets", str(targets), "--workers", "1", "--config", str(cfg), "--seed", "9", "--maxevl", "600",
+              "--criterion", "J7"]
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    driver = tmp_path / "driver.py"
+    driver.write_text(_DRIVER.format(tests=str(Path(__file__).parent)))
+    code, _, _, err = _session(driver, ["optimize", *common, "--out", str(ref)], until=("never", 0),
+                               ck=ref / "checkpoint.json", rng=rng)
+    assert code == 0, err
+    ck = out / "checkpoint.json"
+    plans = [("changes", int(rng.integers(1, 3))), ("write", 0), ("changes", int(rng.integers(1, 3)))]
+    kills = writes = 0
+    for plan in plans:
+        code, killed, during_write, err = _session(driver, ["optimize", *common, "--out", str(out), "--resume",
+                                                            "auto"], until=plan, ck=ck, rng=rng)
+        assert killed or code == 0, err
+        kills += killed
+        writes += during_write
+        if not killed:
+            break
+    assert kills == 3 and writes >= 1, (kills, writes)
+    code, killed, _, err = _session(driver, ["optimize", *common, "--out", str(out), "--resume", "auto"],
+                                    until=("never", 0), ck=ck, rng=rng)
+    assert code == 0, err
+    a = json.loads((ref / "result.json").read_text())
+    b = json.loads((out / "result.json").read_text())
+    assert b["resumed"] and b["n_eval"] == a["n_eval"] > 0
+    assert a["n_failed"] > 0 and a["n_out_of_band"] > 0  # the counters are exercised
+    assert {k: v for k, v in a.items() if k not in _VOLATILE} == {k: v for k, v in b.items() if k not in _VOLATILE}
+    for f in ("excitations.toml", "rms_errors.csv"):
+        assert (ref / f).read_bytes() == (out / f).read_bytes(), f
+    ca, cb = load_checkpoint(ref / "checkpoint.json"), load_checkpoint(ck)
+    for k in ("fingerprint", "anneal_state", "counters", "final"):
+        assert ca[k] == cb[k], k
+    assert not list(out.glob(".*.tmp"))
