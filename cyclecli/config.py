@@ -24,7 +24,9 @@ from cyclecli.errors import UserInputError
 
 
 def load_toml(path, /) -> dict:
-    """Read a TOML file, turning a missing file or a syntax error into a :class:`UserInputError`."""
+    """Read a TOML file, turning a missing or unreadable file, non-UTF-8 bytes or a syntax error into a
+    :class:`UserInputError` (syntax errors with tomllib's line and column).
+    """
     path = Path(path)
     try:
         with open(path, "rb") as fh:
@@ -33,6 +35,12 @@ def load_toml(path, /) -> dict:
         raise UserInputError("file not found", path=path) from None
     except tomllib.TOMLDecodeError as exc:
         raise UserInputError(f"invalid TOML: {exc}", path=path) from None
+    except UnicodeDecodeError as exc:
+        line = exc.object[:exc.start].count(b"\n") + 1
+        raise UserInputError(f"invalid TOML: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at line {line})",
+                             path=path) from None
+    except OSError as exc:
+        raise UserInputError(f"cannot read the file ({exc.strerror or exc})", path=path) from None
 
 
 _TABLE_HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")

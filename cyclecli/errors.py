@@ -14,7 +14,7 @@ class UserInputError(Exception):
     Parameters
     ----------
     message : str
-        What is wrong and what was expected.
+        What is wrong and what was expected; runs of white space (newlines included) become one space.
     path : str or os.PathLike, optional
         The file concerned; prefixed to the message.
     key : str, optional
@@ -26,6 +26,8 @@ class UserInputError(Exception):
     def __init__(self, message: str, *, path=None, key: str | None = None):
         self.path = None if path is None else str(path)
         self.key = key
+        # one line, whatever a library's message it quotes looks like (pyarrow's span several)
+        message = " ".join(str(message).split())
         self.detail = message
         parts = []
         if self.path is not None:

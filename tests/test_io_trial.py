@@ -160,3 +160,73 @@ def test_c3d_invalid_points_become_gaps(tmp_path):
     assert len(res.filled_gaps) == 2
     for col in ("lateral_epicondyle_x_m", "lateral_epicondyle_y_m", "lateral_malleolus_x_m"):
         np.testing.assert_allclose(res.timeseries[col], ref.timeseries[col], atol=5e-4, err_msg=col)
+
+
+# --- issue 16: damaged files found by tests/test_reader_fuzz.py, each an error naming the file ---------------
+
+def test_toml_that_is_not_utf8(tmp_path):
+    toml = write_trial(tmp_path)
+    toml.write_bytes(b"\x80" + toml.read_bytes())
+    with pytest.raises(UserInputError, match="not UTF-8") as exc:
+        read_trial(toml)
+    assert exc.value.path == str(toml) and "line 1" in str(exc.value)
+
+
+def test_csv_with_a_truncated_last_line(tmp_path):
+    """Was: pandas padded the missing fields with NaN, which became a silent gap."""
+    toml = write_trial(tmp_path)
+    v = tmp_path / "SYN_T1.video.csv"
+    text = v.read_text().rstrip("\n")
+    v.write_text(text[:text.rindex(",")] + "\n")
+    n_lines = len(text.splitlines())
+    with pytest.raises(UserInputError, match=f"line {n_lines} has .* field") as exc:
+        read_trial(toml)
+    assert exc.value.path == str(v)
+
+
+def test_missing_column_names_the_toml_key(tmp_path):
+    toml = write_trial(tmp_path, toml_overrides={"analog": {"crank_angle": "crank_angl"}})
+    with pytest.raises(UserInputError, match="named by analog.crank_angle in SYN_T1.toml"):
+        read_trial(toml)
+
+
+def test_truncated_c3d(tmp_path):
+    """Was: ezc3d read the frames that were there and shrank its header to match, without complaint."""
+    toml = write_trial(tmp_path, fmt="c3d")
+    c3d = next(tmp_path.glob("*.c3d"))
+    full = read_trial(toml)
+    c3d.write_bytes(c3d.read_bytes()[:c3d.stat().st_size // 2])
+    with pytest.raises(UserInputError, match="truncated or damaged") as exc:
+        read_trial(toml)
+    assert exc.value.path == str(c3d) and full.video_time_s.size > 0
+
+
+def test_c3d_with_damaged_parameter_section(tmp_path):
+    """Was: a damaged parameter record made ezc3d allocate and loop for 85 s before failing."""
+    toml = write_trial(tmp_path, fmt="c3d")
+    c3d = next(tmp_path.glob("*.c3d"))
+    b = bytearray(c3d.read_bytes())
+    b[0] = 0x7F  # parameter section beyond the end of the file
+    c3d.write_bytes(bytes(b))
+    with pytest.raises(UserInputError, match="C3D") as exc:
+        read_trial(toml)
+    assert exc.value.path == str(c3d)
+
+
+def test_parquet_with_damaged_pandas_metadata(tmp_path):
+    import pyarrow.parquet as pq
+
+    toml = write_trial(tmp_path, fmt="parquet")
+    v = tmp_path / "SYN_T1.video.parquet"
+    t = pq.read_table(v)
+    meta = dict(t.schema.metadata)
+    meta[b"pandas"] = meta[b"pandas"].replace(b'"numpy_type"', b'"numpy_typo"')
+    pq.write_table(t.replace_schema_metadata(meta), v)
+    with pytest.raises(UserInputError, match="not a readable Parquet") as exc:
+        read_trial(toml)
+    assert exc.value.path == str(v)
+
+
+def test_user_input_error_is_one_line():
+    exc = UserInputError("pyarrow says:\nline two\n", path="f.parquet")
+    assert str(exc) == "f.parquet: pyarrow says: line two"

@@ -64,22 +64,30 @@ def read_table(path, /, *, kind: str | None = None, schema_version: int | None =
     """
     try:
         table = pq.read_table(path)
+        frame = table.to_pandas()
     except FileNotFoundError:
         raise UserInputError("file not found", path=path) from None
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise UserInputError(f"not a readable Parquet file ({exc})", path=path) from None
+    except (pa.ArrowException, OSError, ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError) as exc:
+        # a damaged file or damaged pandas metadata: pyarrow raises ArrowException (Invalid, IOError,
+        # NotImplemented...), pandas' metadata reader KeyError/TypeError
+        raise UserInputError(f"not a readable Parquet file ({type(exc).__name__}: {exc})", path=path) from None
     raw = (table.schema.metadata or {}).get(META_KEY)
     if raw is None:
         raise UserInputError("not a cyclecli table (no 'cyclecli' metadata); was it written by cyclecli?",
                              path=path)
-    meta = json.loads(raw)
+    try:
+        meta = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"damaged 'cyclecli' metadata (not JSON: {exc})", path=path) from None
+    if not isinstance(meta, dict):
+        raise UserInputError("damaged 'cyclecli' metadata (not a JSON object)", path=path)
     if kind is not None and meta.get("kind") != kind:
         raise UserInputError(f"expected a '{kind}' table, found '{meta.get('kind')}'", path=path)
     if schema_version is not None and meta.get("schema_version") != schema_version:
         raise UserInputError(
             f"schema version {meta.get('schema_version')} of '{meta.get('kind')}', this cyclecli reads version "
             f"{schema_version}: re-run the stage that made it", path=path)
-    return table.to_pandas(), meta
+    return frame, meta
 
 
 def _json_default(obj):

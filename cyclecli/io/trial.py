@@ -209,9 +209,12 @@ def read_trial(path, /, *, checks: TrialChecks | None = None) -> RawTrial:
         for role in MARKERS:
             prefix = getattr(meta.markers, role)
             cols[role] = (f"{prefix}_x", f"{prefix}_y")
-        video = _read_columns(video_path, [TIME_COLUMN] + [c for pair in cols.values() for c in pair])
+        named_by = {c: f"markers.{role} in {path.name}" for role, pair in cols.items() for c in pair}
+        named_by.update({getattr(meta.analog, r): f"analog.{r} in {path.name}" for r in ANALOG_CHANNELS})
+        video = _read_columns(video_path, [TIME_COLUMN] + [c for pair in cols.values() for c in pair],
+                              named_by=named_by)
         analog_cols = [getattr(meta.analog, r) for r in ANALOG_CHANNELS]
-        analog = _read_columns(analog_path, [TIME_COLUMN] + analog_cols)
+        analog = _read_columns(analog_path, [TIME_COLUMN] + analog_cols, named_by=named_by)
         video_time, analog_time = video[TIME_COLUMN], analog[TIME_COLUMN]
         points = {role: np.column_stack([video[cx], video[cy]]) for role, (cx, cy) in cols.items()}
         channels = {role: analog[getattr(meta.analog, role)] for role in ANALOG_CHANNELS}
@@ -336,7 +339,11 @@ def scan_trials(paths, /, *, skip_invalid: bool = False) -> TrialDiscovery:
                     continue
                 found.append(f)
             if not found and not invalid:
-                raise UserInputError("no trial metadata (*.toml with a [trial] table) in this folder", path=p)
+                tomls = [Path(f.path).name for f in ignored if f.path.lower().endswith(".toml")
+                         and Path(f.path).parent == p]
+                seen_toml = f"; its TOML files have no [trial] table: {', '.join(tomls)}" if tomls else ""
+                raise UserInputError(f"no trial metadata (*.toml with a [trial] table) in this folder{seen_toml}",
+                                     path=p)
             out.extend(found)
         elif p.is_file():
             if p.suffix.lower() != ".toml":
@@ -370,16 +377,22 @@ def _existing(p: Path, toml: Path, key: str) -> Path:
     return p
 
 
-def _read_columns(path: Path, columns: list[str]) -> dict:
-    """Numeric columns of a CSV or Parquet file as float arrays; errors name the file and column."""
+def _read_columns(path: Path, columns: list[str], *, named_by: dict | None = None) -> dict:
+    """Numeric columns of a CSV or Parquet file as float arrays; errors name the file and column.
+
+    ``named_by``: column -> where the metadata named it (``"analog.crank_angle in T.toml"``), for the message
+    of a missing column. A CSV row with fewer or more fields than the header (a truncated or damaged file) is
+    an error, never padded with missing values.
+    """
     import pandas as pd
 
     suffix = path.suffix.lower()
     try:
         if suffix == ".csv":
+            _check_csv_shape(path)
             df = pd.read_csv(path)
         elif suffix in (".parquet", ".pq"):
-            df = pd.read_parquet(path)
+            df = _read_parquet_frame(path)
         else:
             raise UserInputError(f"unknown file type '{suffix}': expected .csv or .parquet", path=path)
     except UserInputError:
@@ -390,8 +403,9 @@ def _read_columns(path: Path, columns: list[str]) -> dict:
     out = {}
     for c in columns:
         if c not in df.columns:
-            raise UserInputError(f"missing column; found {', '.join(map(str, df.columns)) or 'none'}", path=path,
-                                 key=c)
+            origin = f" (named by {named_by[c]})" if named_by and c in named_by else ""
+            raise UserInputError(f"missing column{origin}; found {', '.join(map(str, df.columns)) or 'none'}",
+                                 path=path, key=c)
         s = df[c]
         vals = pd.to_numeric(s, errors="coerce").to_numpy(dtype=float)
         bad = np.isnan(vals) & s.notna().to_numpy()
@@ -407,9 +421,48 @@ def _read_columns(path: Path, columns: list[str]) -> dict:
     return out
 
 
+def _read_parquet_frame(path: Path):
+    """A Parquet file as a DataFrame; a damaged file (pyarrow or pandas failing on its bytes or its pandas
+    metadata, which raise ArrowException, OSError, ValueError, KeyError, TypeError...) is a UserInputError.
+    """
+    import pandas as pd
+    import pyarrow as pa
+
+    try:
+        return pd.read_parquet(path)
+    except FileNotFoundError:
+        raise
+    except (pa.ArrowException, OSError, ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"not a readable Parquet file ({type(exc).__name__}: {exc})", path=path) from None
+
+
+def _check_csv_shape(path: Path) -> None:
+    """Every non-blank line of a CSV has as many fields as the header (else pandas pads with NaN or shifts the
+    columns into an index: a truncated last line would become a silent gap).
+    """
+    import csv
+
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header is None:
+                raise UserInputError("the file is empty", path=path)
+            for row in reader:
+                if row and len(row) != len(header):
+                    raise UserInputError(f"line {reader.line_num} has {len(row)} field(s), the header has "
+                                         f"{len(header)}: a truncated or damaged file", path=path)
+    except UnicodeDecodeError as exc:
+        raise UserInputError(f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})",
+                             path=path) from None
+    except csv.Error as exc:
+        raise UserInputError(f"cannot read the file ({exc})", path=path) from None
+
+
 def _read_c3d(path: Path, meta: TrialMetadata, toml: Path):
     import ezc3d
 
+    _precheck_c3d(path)
     try:
         c = ezc3d.c3d(str(path))
     except Exception as exc:  # ezc3d raises plain RuntimeError/IOError for unreadable files
@@ -456,6 +509,7 @@ def _read_c3d(path: Path, meta: TrialMetadata, toml: Path):
                                  f"{', '.join(analog_labels)}", path=path, key=label)
         channels[role] = ana[0, analog_labels.index(label), :].copy()
     n_frames, n_analog = pts.shape[2], ana.shape[2]
+    _check_c3d_complete(path, c, n_frames, n_analog, point_rate, analog_rate)
     video_time = np.arange(n_frames) / point_rate
     analog_time = np.arange(n_analog) / analog_rate
     for role, v in list(points.items()) + list(channels.items()):
@@ -494,6 +548,150 @@ def _c3d_events(params: dict, path: Path, *, offset_s: float) -> tuple:
             raise UserInputError(f"event {k + 1} has a non-finite time", path=path, key="EVENT:TIMES")
         out.append((contexts[k] if k < len(contexts) else "", labels[k] if k < len(labels) else "", float(t)))
     return tuple(sorted(out, key=lambda e: e[2]))
+
+
+C3D_BLOCK_BYTES = 512
+"""C3D files are made of 512-byte blocks (C3D.org, "The C3D File Format User Guide", 2008, ch. 2)."""
+
+_C3D_PROCESSOR_ENDIAN = {84: "<", 85: "<", 86: ">"}
+"""Processor type (byte 4 of the parameter section header) -> byte order of integers: Intel, DEC, MIPS."""
+
+
+def _precheck_c3d(path: Path) -> None:
+    """Check the structure of a C3D file before ezc3d reads it (a damaged parameter section can make ezc3d
+    allocate and loop for minutes, and a truncated data section is read without complaint).
+
+    Checks, after the C3D User Guide (C3D.org 2008, ch. 2-4): the header key (byte 2 = 0x50), a parameter
+    section of whole blocks inside the file with a known processor type, every parameter record inside the
+    section, POINT:USED and ANALOG:USED agreeing with the header, and a data section that fits the file.
+    """
+    import struct
+
+    data = path.read_bytes()
+    bad = "a truncated or damaged C3D file"
+    if len(data) < C3D_BLOCK_BYTES or data[1] != 0x50 or data[0] < 2:
+        raise UserInputError(f"no C3D header (first block): {bad}", path=path)
+    pstart = (data[0] - 1) * C3D_BLOCK_BYTES
+    if pstart + 4 > len(data):
+        raise UserInputError(f"the parameter section starts beyond the end of the file: {bad}", path=path)
+    n_blocks, proc = data[pstart + 2], data[pstart + 3]
+    endian = _C3D_PROCESSOR_ENDIAN.get(proc)
+    pend = pstart + n_blocks * C3D_BLOCK_BYTES
+    if endian is None or n_blocks == 0 or pend > len(data):
+        raise UserInputError(f"parameter section header (processor type {proc}, {n_blocks} blocks): {bad}",
+                             path=path)
+    groups, ints = {}, {}
+    i = pstart + 4
+    while i + 2 <= pend:
+        n_chars, gid = struct.unpack("bb", data[i:i + 2])
+        if n_chars == 0:
+            break
+        name_end = i + 2 + abs(n_chars)
+        if name_end + 2 > pend:
+            raise UserInputError(f"parameter record at byte {i} runs past the parameter section: {bad}", path=path)
+        name = data[i + 2:name_end].decode("ascii", "replace").strip().upper()
+        offset = struct.unpack(endian + "h", data[name_end:name_end + 2])[0]
+        body = name_end + 2
+        if gid < 0:
+            groups[-gid] = name
+        else:
+            if body + 2 > pend:
+                raise UserInputError(f"parameter {name!r} runs past the parameter section: {bad}", path=path)
+            dtype, n_dims = struct.unpack("bb", data[body:body + 2])
+            if dtype not in (-1, 1, 2, 4) or n_dims < 0 or body + 2 + n_dims > pend:
+                raise UserInputError(f"parameter {name!r}: data type {dtype}, {n_dims} dimensions: {bad}", path=path)
+            dims = data[body + 2:body + 2 + n_dims]
+            size = abs(dtype) * int(np.prod(list(dims), dtype=np.int64)) if n_dims else abs(dtype)
+            value = body + 2 + n_dims
+            if value + size > pend:
+                raise UserInputError(f"parameter {name!r} ({size} bytes) runs past the parameter section: {bad}",
+                                     path=path)
+            if dtype == 2 and size == 2:
+                ints[(gid, name)] = struct.unpack(endian + "h", data[value:value + 2])[0]
+        if offset == 0:
+            break
+        nxt = name_end + offset
+        if offset < 0 or nxt <= i or nxt > pend:
+            raise UserInputError(f"parameter record at byte {i} points outside the parameter section: {bad}",
+                                 path=path)
+        i = nxt
+    ids = {v: k for k, v in groups.items()}
+    n_points, analog_per_frame, first, last = struct.unpack(endian + "HHHH", data[2:10])
+    used = {g: ints.get((ids.get(g), "USED")) for g in ("POINT", "ANALOG")}
+    if used["POINT"] is not None and used["POINT"] != n_points:
+        raise UserInputError(f"POINT:USED = {used['POINT']} but the header has {n_points} points: {bad}", path=path)
+    ratio = struct.unpack(endian + "H", data[18:20])[0]
+    if used["ANALOG"] is not None and ratio and used["ANALOG"] * ratio != analog_per_frame:
+        raise UserInputError(f"ANALOG:USED = {used['ANALOG']} x {ratio} samples per frame, but the header has "
+                             f"{analog_per_frame} analog samples per frame: {bad}", path=path)
+    data_block = struct.unpack(endian + "H", data[16:18])[0]
+    if data_block < 2 or (data_block - 1) * C3D_BLOCK_BYTES < pend:
+        raise UserInputError(f"the data section (block {data_block}) overlaps the header or parameters: {bad}",
+                             path=path)
+    if last != 0xFFFF:
+        if last < first:
+            raise UserInputError(f"frames {first}-{last} in the header: {bad}", path=path)
+        # 4-byte floats when the scale factor (header words 7-8) is negative; its sign bit is the top bit of
+        # byte 10 + 3 (Intel, IEEE little-endian), of byte 10 + 1 (DEC: VAX F-float) or of byte 10 (MIPS)
+        sign_byte = {84: 13, 85: 11, 86: 10}[proc]
+        value_bytes = 4 if data[sign_byte] & 0x80 else 2
+        end = (data_block - 1) * C3D_BLOCK_BYTES + (last - first + 1) * (4 * n_points + analog_per_frame) * \
+            value_bytes
+        if end > len(data):
+            raise UserInputError(f"{len(data)} bytes, but the header's {last - first + 1} frames need {end}: "
+                                 f"{bad}", path=path)
+
+
+def _check_c3d_complete(path: Path, c, n_frames: int, n_analog: int, point_rate: float,
+                        analog_rate: float) -> None:
+    """The C3D holds exactly the frames its header announces (ezc3d reads a truncated file without complaint,
+    shrinking the frame range it reports).
+
+    The data section starts at block ``header word 9`` and holds, per frame, 4 values per point and the analog
+    samples of the frame, as 4-byte floats when POINT:SCALE < 0 and 2-byte integers otherwise (C3D User Guide,
+    ch. 3-4). Missing bytes mean a truncated file; more than a block of padding beyond the end means a header
+    that announces fewer frames than the file holds.
+    """
+    import struct
+
+    h = c["header"]
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(C3D_BLOCK_BYTES)
+        param_block = head[0] if head else 0
+        fh.seek(max(param_block - 1, 0) * C3D_BLOCK_BYTES + 3)
+        proc = fh.read(1)
+    endian = _C3D_PROCESSOR_ENDIAN.get(proc[0] if proc else -1)
+    if endian is None or len(head) < 20:
+        raise UserInputError("not a C3D file: no processor type in the parameter section", path=path)
+    # the header as written: ezc3d shrinks its own copy of the frame range to what it could read
+    first, last = struct.unpack(endian + "HH", head[6:10])
+    data_start_block = struct.unpack(endian + "h", head[16:18])[0]
+    expect_frames = last - first + 1
+    # more than 65535 frames do not fit the header word (POINT:FRAMES holds them): only the size check below
+    if last != 0xFFFF and n_frames != expect_frames:
+        raise UserInputError(f"the header announces frames {first}-{last} ({expect_frames}), the file holds "
+                             f"{n_frames}: a truncated or damaged file", path=path)
+    ratio = analog_rate / point_rate
+    if n_analog != round(n_frames * ratio):
+        raise UserInputError(f"{n_analog} analog samples for {n_frames} frames at {ratio:g} samples per frame: a "
+                             "truncated or damaged file", path=path)
+    try:
+        scale = float(np.ravel(c["parameters"]["POINT"]["SCALE"]["value"])[0])
+    except (KeyError, IndexError):
+        raise UserInputError("missing POINT:SCALE", path=path, key="POINT:SCALE") from None
+    value_bytes = 4 if scale < 0 else 2
+    n_points = int(h["points"]["size"])
+    n_channels = int(h["analogs"]["size"])
+    per_frame = 4 * n_points + (n_channels * int(round(ratio)) if n_channels else 0)
+    end = (data_start_block - 1) * C3D_BLOCK_BYTES + n_frames * per_frame * value_bytes
+    if data_start_block < 2 or size < end:
+        raise UserInputError(f"{size} bytes, but the header's {n_frames} frames of {n_points} points and "
+                             f"{n_channels} analog channels need {end}: a truncated or damaged file", path=path)
+    padded = -(-end // C3D_BLOCK_BYTES) * C3D_BLOCK_BYTES + C3D_BLOCK_BYTES
+    if size > padded:
+        raise UserInputError(f"{size - end} bytes after the {n_frames} frames the header announces: a damaged "
+                             "header (frame count) or a damaged file", path=path)
 
 
 # --- checks ----------------------------------------------------------------------------------------------------
