@@ -53,6 +53,10 @@ def report_pipeline(tmp_path, extra=""):
     ('[pipeline]\nname = "x"\noutput_dir = "o"\n[optimize]\ncriteria = ["J7"]\nmaxevl = 0\n', "[optimize.maxevl]"),
     ('[pipeline]\nname = "x"\noutput_dir = "o"\n[optimize]\ncriteria = ["J7"]\nresume = true\n',
      "[optimize.resume]"),
+    ('[pipeline]\nname = "x"\noutput_dir = "o"\n[optimize]\ncriteria = ["J7"]\nresume = "auto"\n',
+     "[optimize.resume]"),
+    ('[pipeline]\nname = "x"\noutput_dir = "o"\n[optimize]\ncriteria = ["J7"]\nforce = true\n',
+     "[optimize.force]"),
 ])
 def test_malformed_pipelines_name_the_key(tmp_path, body, key):
     p = write(tmp_path, body)
