@@ -116,6 +116,7 @@ def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, f
 
 
 def _summary(results, invalid=()) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     table = Table(title="processed trials", show_lines=False)
@@ -129,8 +130,10 @@ def _summary(results, invalid=()) -> None:
                       f"{1e3 * s['hip_joint_centre_range_m']['x']:.1f} / "
                       f"{1e3 * s['hip_joint_centre_range_m']['y']:.1f}")
     for f in invalid:
-        table.add_row(f"[yellow]{Path(f.path).name}[/yellow]", "[yellow]SKIPPED[/yellow]", "", "", "", "", "",
-                      f"[yellow]invalid: {f.reason}[/yellow]")
+        table.add_row(f"[yellow]{escape(Path(f.path).name)}[/yellow]", "[yellow]SKIPPED[/yellow]",
+                      *[""] * 6)
     if invalid:
-        table.caption = f"{len(invalid)} invalid trial file(s) skipped (--skip-invalid)"
+        table.caption = f"{len(invalid)} invalid trial file(s) skipped (--skip-invalid), listed below"
     console.print(table)
+    for f in invalid:
+        console.print(f"[yellow]skipped[/yellow] {escape(f.path)}: {escape(f.reason)}", soft_wrap=True)
