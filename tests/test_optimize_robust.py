@@ -25,7 +25,8 @@ def stressed_simulate(X):
     X = np.atleast_2d(X)
     drive = (r.mean_cadence_rpm - 90.0) / 2.0
     return types.SimpleNamespace(tracked=r.tracked, mean_cadence_rpm=90.0 + 12.0 * drive,
-                                 ok=r.ok & (X[:, 19] > 0.25))
+                                 ok=r.ok & (X[:, 19] > 0.25), delta_kinetic_energy_J=r.delta_kinetic_energy_J,
+                                 brake_work_J=r.brake_work_J)
 
 
 # --- counters ---------------------------------------------------------------------------------------------
@@ -70,20 +71,17 @@ def test_counters_after_interrupt_mid_temperature(tmp_path):
         (full.n_eval, full.n_failed, full.n_out_of_band)
 
 
-def test_checkpoint_without_counters_resumes_with_a_warning(tmp_path, caplog):
-    t = twin_targets()
-    kw = dict(simulate_batch=stressed_simulate, x0=start_point(), anneal_settings=SMALL, seed=11, free=FREE)
-    ck = tmp_path / "checkpoint.json"
-    optimize(t, NAMED_CRITERIA["J6"], checkpoint_path=ck, stop_after_temperatures=1, **kw)
+def test_checkpoint_without_counters_is_refused(tmp_path):
+    ck = save_checkpoint(tmp_path / "c.json", make_checkpoint({"n_eval": 1}, fingerprint={}, wall_time_s=0.0))
     d = json.loads(ck.read_text())
     del d["counters"]
     ck.write_text(json.dumps(d))
-    with caplog.at_level("WARNING", logger="cyclecli"):
-        optimize(t, NAMED_CRITERIA["J6"], checkpoint_path=ck, resume=True, **kw)
-    assert "predates counters" in caplog.text
+    with pytest.raises(ValueError, match="counters"):
+        load_checkpoint(ck)
 
 
-@pytest.mark.parametrize("bad", [{"n_failed": -1, "n_out_of_band": 0}, {"n_failed": 1}, [1, 2]])
+@pytest.mark.parametrize("bad", [{"n_failed": -1, "n_out_of_band": 0}, {"n_failed": "1"}, {"n_failed": True},
+                                 [1, 2]])
 def test_checkpoint_with_bad_counters_is_refused(tmp_path, bad):
     ck = save_checkpoint(tmp_path / "c.json", make_checkpoint({"n_eval": 1}, fingerprint={}, wall_time_s=0.0))
     d = json.loads(ck.read_text())
