@@ -32,3 +32,86 @@ def reference_dir() -> Path:
 def sample_data_dir() -> Path:
     """The shipped ``sample_data/`` folder."""
     return PROJECT_ROOT / "sample_data"
+
+
+class TrackedProcess:
+    """A ``subprocess.Popen`` whose merged stdout/stderr lines a daemon thread collects (with arrival times)."""
+
+    def __init__(self, args, **kwargs):
+        import subprocess
+        import threading
+        import time
+
+        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                      start_new_session=True, **kwargs)
+        self.lines: list[tuple[float, str]] = []
+        self._clock = time.monotonic
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.popen.stdout:
+            self.lines.append((self._clock(), line.rstrip("\n")))
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def output(self) -> str:
+        return "\n".join(t for _, t in self.lines)
+
+    def wait_until(self, condition, *, hang_guard_s: float = 1800.0, poll_s: float = 0.05) -> bool:
+        """Poll ``condition()`` until it holds (True) or the process ended first (False).
+
+        ``hang_guard_s`` only stops a hung test: it is no correctness condition (a cold numba compile on a loaded
+        machine may take minutes).
+        """
+        import time
+
+        end = time.monotonic() + hang_guard_s
+        while time.monotonic() < end:
+            if condition():
+                return True
+            if self.popen.poll() is not None:
+                return bool(condition())
+            time.sleep(poll_s)
+        raise AssertionError(f"hang guard: nothing after {hang_guard_s} s\n{self.output}")
+
+    def wait(self, *, hang_guard_s: float = 1800.0) -> int:
+        """Wait for the exit (up to the hang guard) and for the last output line; the exit code."""
+        self.popen.wait(timeout=hang_guard_s)
+        self._reader.join(timeout=hang_guard_s)
+        return self.popen.returncode
+
+    def kill(self):
+        """SIGKILL the process group (the process and any workers it started) and reap the process."""
+        import os
+        import signal
+
+        # also when the process is gone: workers in its process group must not outlive the test
+        try:
+            os.killpg(self.popen.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.popen.wait()
+        self._reader.join(timeout=10)
+        self.popen.stdout.close()
+
+
+@pytest.fixture()
+def spawn():
+    """Start subprocesses that are killed (with their process group) and reaped at teardown, whatever happens.
+
+    ``spawn(args, **popen_kwargs) -> TrackedProcess``; output is merged and collected line by line.
+    """
+    started: list[TrackedProcess] = []
+
+    def start(args, **kwargs) -> TrackedProcess:
+        proc = TrackedProcess(args, **kwargs)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        proc.kill()

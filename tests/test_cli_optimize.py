@@ -168,34 +168,7 @@ def test_cli_resume_with_other_seed_is_refused(tmp_path, toy):
     assert r.exit_code == 2 and "seed" in r.output
 
 
-def test_sigint_writes_checkpoint_and_exits_130(tmp_path):
-    """A real Ctrl-C (SIGINT) to a running `cyclecli optimize` on the real model: clean exit, resumable state."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    pytest.importorskip("cyclecli.model.simulate")
-    targets = write_twin_targets(tmp_path / "targets")
-    out = tmp_path / "o"
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen([sys.executable, "-m", "cyclecli", "optimize", "--targets", str(targets), "--out",
-                             str(out), "--criterion", "J6", "--workers", "1", "--maxevl", "100000"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    ck = out / "checkpoint.json"
-    deadline = time.monotonic() + 120
-    while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert ck.exists(), proc.stderr.read().decode() if proc.poll() is not None else "no checkpoint in time"
-    time.sleep(1.0)  # let it evaluate a few candidates of the first temperature
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err.decode()
-    assert "Traceback" not in err.decode()
-    saved = json.loads(ck.read_text())
-    assert saved["final"] is None and saved["anneal_state"]["n_eval"] >= 1
-    assert not (out / "result.json").exists()
+# Real SIGINT / SIGTERM to a running `cyclecli optimize` (real model, cold and warm numba cache): test_signals.py.
 
 
 def test_the_model_rides_the_targets_bike_fit_and_records_it(tmp_path, toy):

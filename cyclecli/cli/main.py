@@ -2,18 +2,20 @@
 
 Each stage lives in its own module ``cyclecli.cli.<module>`` exposing a click command called ``command``;
 modules are imported only when their command runs (or ``--help`` lists them), so ``cyclecli --help`` is fast.
-User errors (:class:`cyclecli.errors.UserInputError`) become a one-line message and exit code 2.
+User errors (:class:`cyclecli.errors.UserInputError`) become a one-line message and exit code 2; SIGINT and SIGTERM
+exit 130 and 143 within seconds (:mod:`cyclecli.signals`).
 """
 
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from pathlib import Path
 
 import click
 
-from cyclecli import __version__
+from cyclecli import __version__, signals
 from cyclecli.errors import UserInputError
 
 # command name -> (module, one-line help shown by `cyclecli --help`)
@@ -59,15 +61,24 @@ class LazyGroup(click.Group):
                 formatter.write_dl(rows)
 
     def invoke(self, ctx):
-        """Run the command; user errors become a clean message and exit code 2."""
-        try:
-            return super().invoke(ctx)
-        except UserInputError as exc:
-            click.secho(f"error: {exc}", fg="red", err=True)
-            ctx.exit(exc.exit_code)
-        except KeyboardInterrupt:
-            click.secho("interrupted", fg="yellow", err=True)
-            ctx.exit(130)
+        """Run the command; user errors become a clean message and exit code 2.
+
+        SIGINT and SIGTERM are honoured within seconds at any point (:func:`cyclecli.signals.guard`): exit code
+        130 or 143, no traceback.
+        """
+        with signals.guard():
+            try:
+                return super().invoke(ctx)
+            except UserInputError as exc:
+                click.secho(f"error: {exc}", fg="red", err=True)
+                ctx.exit(exc.exit_code)
+            except KeyboardInterrupt:
+                click.secho("interrupted", fg="yellow", err=True)
+                signals.exit_after_interrupt(signals.exit_code_for(signals.received() or signal.SIGINT))
+            except click.exceptions.Exit as exc:
+                if signals.received() is not None:  # a command that handled the signal itself (optimize)
+                    signals.exit_after_interrupt(exc.exit_code)
+                raise
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

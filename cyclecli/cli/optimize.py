@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 
 import click
 
@@ -112,8 +111,8 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
     """Anneal the 27 excitation parameters (onset, offset, magnitude of 9 groups) to track the targets.
 
     Goffe et al. (1994) simulated annealing; a checkpoint is written (durably) after every temperature,
-    Ctrl-C stops cleanly and --resume continues to exactly the result of an uninterrupted run with the same
-    seed, counters included, even after a kill -9.
+    Ctrl-C (SIGINT) or SIGTERM stops within seconds at any point (exit code 130 / 143) and --resume continues to
+    exactly the result of an uninterrupted run with the same seed, counters included, even after a kill -9.
     """
     from cyclecli.io.optimize_results import load_optimize_config, run_optimize
     from cyclecli.optimize.run import OptimizationInterrupted
@@ -125,9 +124,13 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
                                          workers=workers, maxevl=maxevl, resume=ResumeMode(resume), force=force,
                                          progress=view, emg_weight_reading=emg_weight_reading)
     except OptimizationInterrupted as exc:
-        say(f"interrupted after {exc.n_eval} evaluations; checkpoint {final_path(exc.checkpoint_path)}; "
-            "continue with --resume")
-        sys.exit(130)
+        if exc.checkpoint_path is None:
+            say("interrupted before the starting point was evaluated: no checkpoint of this run was written, "
+                "nothing to resume")
+        else:
+            say(f"interrupted; checkpoint {final_path(exc.checkpoint_path)} holds {exc.n_temperatures} finished "
+                f"temperatures ({exc.n_eval} evaluations); continue with --resume")
+        click.get_current_context().exit(exc.exit_code)  # 130 (SIGINT) or 143 (SIGTERM)
     say(f"{result.status}: J = {result.j:.6g} ({result.message}); {result.n_eval} evaluations, "
         f"{result.wall_time_s:.1f} s, cadence {result.cadence_rpm:.2f} rpm")
     say_wrote(*paths)

@@ -8,20 +8,28 @@ over ``workers`` spawned processes (``backend="processes"``) and concatenates th
 Every candidate is simulated independently from the same fixed initial state, so the values do not depend on
 the worker count, the backend or the chunking, and the run stays reproducible for a seed.
 
-Worker processes ignore SIGINT so that Ctrl-C reaches only the main process, which writes the checkpoint and
-shuts the pool down.
+Worker processes ignore SIGINT and SIGTERM (a Ctrl-C goes to the whole process group): only the main process
+reacts, and on a signal it kills its workers instead of waiting for their chunks (:meth:`ParallelBatchEvaluator.close`,
+and :func:`cyclecli.signals.on_emergency` if its main thread cannot react in time). On Linux each worker also asks
+the kernel to kill it when the main process dies (``PR_SET_PDEATHSIG``), so not even a SIGKILL of the main process
+leaves orphan workers.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import ctypes
 import dataclasses
 import logging
 import multiprocessing
 import os
 import signal
+import sys
 
 import numpy as np
+
+from cyclecli import signals
 
 logger = logging.getLogger(__name__)
 
@@ -71,9 +79,29 @@ class BatchOutcome:
 _WORKER_FUNC = None
 
 
-def _init_worker(func):
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (linux/prctl.h): signal sent to this process when its parent thread exits."""
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: have the kernel SIGKILL this worker when the main process ends, however it ends."""
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl: the main process still kills its workers
+        return
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _init_worker(func, parent_pid=None):
     global _WORKER_FUNC
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     _set_numba_threads(1)  # one candidate per process call: no nested thread pools
     _WORKER_FUNC = func
 
@@ -186,7 +214,9 @@ class ParallelBatchEvaluator:
         elif self.workers > 1:
             ctx = multiprocessing.get_context(start_method)
             self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                                                initializer=_init_worker, initargs=(func,))
+                                                                initializer=_init_worker,
+                                                                initargs=(func, os.getpid()))
+            signals.on_emergency(id(self), self.kill)
 
     def __call__(self, X, /) -> BatchOutcome:
         """Simulate the batch X (m, 27); results in the order of X."""
@@ -196,10 +226,38 @@ class ParallelBatchEvaluator:
         chunks = [c for c in np.array_split(X, min(self.workers, X.shape[0])) if c.shape[0]]
         return BatchOutcome.concatenate(self._pool.map(_run_chunk, chunks))
 
+    def worker_pids(self) -> list[int]:
+        """Process ids of the live worker processes (empty for the threads backend)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return [p.pid for p in list(procs.values()) if p.is_alive()]
+
+    def kill(self):
+        """Kill the worker processes at once (SIGKILL) and reap them; for an interrupt, where a worker may be
+        busy for a minute (numba compiling) and its chunk is not wanted any more.
+        """
+        pool = self._pool
+        if pool is None:
+            return
+        # ProcessPoolExecutor offers no public handle on its processes (Python 3.14 adds kill()); _processes is
+        # the dict pid -> Process it keeps.
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.kill()
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.join(timeout=1.0)
+        with contextlib.suppress(Exception):
+            pool.shutdown(wait=False, cancel_futures=True)
+
     def close(self):
-        """Shut the worker pool down (pending work is cancelled)."""
+        """Shut the worker pool down: wait for the running chunks, or kill the workers after SIGINT / SIGTERM."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            signals.on_emergency(id(self), None)
+            if signals.received() is not None:
+                self.kill()
+            else:
+                self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
     def __enter__(self):

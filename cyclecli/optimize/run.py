@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import signal
 import time
 from pathlib import Path
 
 import numpy as np
 
+from cyclecli import signals
 from cyclecli.optimize.anneal import AnnealResult, AnnealStatus, anneal
 from cyclecli.optimize.checkpoint import (
     array_digest,
@@ -131,12 +133,32 @@ class OptimizationResult:
 
 
 class OptimizationInterrupted(Exception):
-    """Raised when the run was interrupted (Ctrl-C); the checkpoint at ``checkpoint_path`` resumes it."""
+    """The run was interrupted (Ctrl-C, SIGINT or SIGTERM); the checkpoint at ``checkpoint_path`` resumes it.
 
-    def __init__(self, checkpoint_path, n_eval):
-        super().__init__(f"interrupted after {n_eval} evaluations; checkpoint {checkpoint_path}")
+    Attributes
+    ----------
+    checkpoint_path : Path or None
+        The checkpoint of this run on disk (None: interrupted before the starting point was evaluated, nothing
+        of this run was written).
+    n_eval, n_temperatures : int
+        Evaluations and completed temperatures held by that checkpoint.
+    signum : int
+        The signal (``signal.SIGINT`` for a plain KeyboardInterrupt).
+    """
+
+    def __init__(self, checkpoint_path, n_eval, *, n_temperatures: int = 0, signum: int = signal.SIGINT):
+        where = (f"checkpoint {checkpoint_path}" if checkpoint_path is not None
+                 else "before the first evaluation finished, no checkpoint written")
+        super().__init__(f"interrupted after {n_eval} evaluations; {where}")
         self.checkpoint_path = checkpoint_path
-        self.n_eval = n_eval
+        self.n_eval = int(n_eval)
+        self.n_temperatures = int(n_temperatures)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        """``128 + signum``: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + self.signum
 
 
 def fingerprint(criterion: Criterion, targets: TrackingTargets, x0, /, *, anneal_settings: AnnealSettings,
@@ -242,15 +264,30 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                     state["n_temperatures"])
     rng = np.random.default_rng(seed)
     t_start = time.perf_counter()
-    last = {"state": state, "counters": problem.counters()}  # counters as of the last boundary state
+    last = {"state": state, "saved": state is not None,
+            "counters": problem.counters()}  # counters as of the last boundary state
+
+    def save(st: dict, *, counters: dict, **kw):
+        # a signal arriving during the write is raised after it (signals.critical): the file is never abandoned
+        with signals.critical():
+            last["state"], last["counters"], last["saved"] = st, counters, False
+            save_checkpoint(checkpoint_path, make_checkpoint(
+                st, fingerprint=fp, counters=counters, wall_time_s=wall_before + time.perf_counter() - t_start,
+                **kw))
+            last["saved"] = True
+        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {st['n_temperatures']} finished temperatures "
+                                 f"({st['n_eval']} evaluations); continue with --resume")
 
     def on_checkpoint(st: dict):
-        last["state"] = st
-        last["counters"] = problem.counters()
         if checkpoint_path is not None:
-            save_checkpoint(checkpoint_path, make_checkpoint(st, fingerprint=fp, counters=problem.counters(),
-                                                             wall_time_s=wall_before + time.perf_counter() - t_start))
+            save(st, counters=problem.counters())
+        else:
+            last["state"], last["counters"] = st, problem.counters()
         return stop_after_temperatures is not None and st["n_temperatures"] >= stop_after_temperatures
+
+    if state is not None and checkpoint_path is not None:
+        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {state['n_temperatures']} finished "
+                                 f"temperatures ({state['n_eval']} evaluations); continue with --resume")
 
     s = anneal_settings
     final = ck.get("final") if resume else None
@@ -262,32 +299,39 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                                seed=seed, n_temperatures=int(final["n_temperatures"]),
                                n_wasted=int(final["n_wasted"]), state=state)
         else:
+            logger.info("annealing from %s (the first batch compiles the model on a cold numba cache)",
+                        "the checkpoint" if state is not None else "the starting point")
             res = anneal(problem, problem.restrict(x0), problem.lower, problem.upper, rng=rng, t0=s.t0, rt=s.rt,
                          ns=s.ns, nt=s.nt, c=s.c, eps=s.eps, neps=s.neps, maxevl=s.maxevl,
                          step0=problem.restrict(step0_vector(s)), batch=True, batch_size=batch_size, seed=seed,
                          state=state, callback=progress, on_checkpoint=on_checkpoint)
-    except KeyboardInterrupt:
-        if checkpoint_path is not None and last["state"] is not None:
-            save_checkpoint(checkpoint_path, make_checkpoint(
-                last["state"], fingerprint=fp, counters=last["counters"],
-                wall_time_s=wall_before + time.perf_counter() - t_start))
-        n = last["state"]["n_eval"] if last["state"] else 0
-        raise OptimizationInterrupted(checkpoint_path, n) from None
-    wall = wall_before + time.perf_counter() - t_start
-    counters = problem.counters()
-    # Re-evaluate the best point once for its raw criterion and cadence (deterministic, not counted in n_eval).
-    x_best = problem.expand(res.x)
-    best_sim = simulate_batch(to_model_vector(x_best[None, :]))
-    problem.penalised(x_best[None, :], best_sim)
-    info = problem.last_info
-    if checkpoint_path is not None:
-        converged = res.status is AnnealStatus.CONVERGED
-        boundary = res.state if converged else last["state"]
-        final = {"status": res.status.value, "message": res.message, "x_free": [float(v) for v in res.x],
-                 "f": float(res.f), "n_eval": int(res.n_eval), "n_wasted": int(res.n_wasted),
-                 "n_temperatures": int(res.n_temperatures)}
-        save_checkpoint(checkpoint_path, make_checkpoint(boundary, fingerprint=fp, wall_time_s=wall, final=final,
-                                                         counters=counters if converged else last["counters"]))
+        wall = wall_before + time.perf_counter() - t_start
+        counters = problem.counters()
+        # Re-evaluate the best point once for its raw criterion and cadence (deterministic, not counted in n_eval).
+        x_best = problem.expand(res.x)
+        best_sim = simulate_batch(to_model_vector(x_best[None, :]))
+        problem.penalised(x_best[None, :], best_sim)
+        info = problem.last_info
+        if checkpoint_path is not None:
+            converged = res.status is AnnealStatus.CONVERGED
+            boundary = res.state if converged else last["state"]
+            final = {"status": res.status.value, "message": res.message, "x_free": [float(v) for v in res.x],
+                     "f": float(res.f), "n_eval": int(res.n_eval), "n_wasted": int(res.n_wasted),
+                     "n_temperatures": int(res.n_temperatures)}
+            with signals.critical():
+                save_checkpoint(checkpoint_path, make_checkpoint(
+                    boundary, fingerprint=fp, wall_time_s=wall, final=final,
+                    counters=counters if converged else last["counters"]))
+    except KeyboardInterrupt as exc:
+        # The checkpoint of the last finished temperature is on disk already (written atomically, never cut by a
+        # signal); write it only if that write had not completed. The final checkpoint is all or nothing too.
+        if checkpoint_path is not None and last["state"] is not None and not last["saved"]:
+            save(last["state"], counters=last["counters"])
+        st = last["state"]
+        on_disk = checkpoint_path is not None and st is not None
+        raise OptimizationInterrupted(checkpoint_path if on_disk else None, st["n_eval"] if st else 0,
+                                      n_temperatures=st["n_temperatures"] if st else 0,
+                                      signum=getattr(exc, "signum", signal.SIGINT)) from None
     return OptimizationResult(x=to_model_vector(x_best), f=float(res.f), j=float(info.j[0]),
                               cadence_rpm=float(info.cadence_rpm[0]), status=res.status.value, message=res.message,
                               n_eval=int(res.n_eval), n_wasted=int(res.n_wasted),

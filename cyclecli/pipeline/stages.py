@@ -65,7 +65,7 @@ def invoke_command(name: str, args: list[str], /, *, source=None) -> None:
                              key=name) from None
     except click.Abort:
         raise KeyboardInterrupt from None
-    if rv == 130 and not isinstance(rv, bool):  # the command's own Ctrl-C exit status
+    if rv in (130, 143) and not isinstance(rv, bool):  # the command's own SIGINT / SIGTERM exit status
         raise KeyboardInterrupt
     if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
         raise UserInputError(f"'{prog}' exited with status {rv}", path=source, key=name)
