@@ -1,7 +1,8 @@
 """Shared test fixtures.
 
 ``reference_dir`` points at ``../shared/reference`` beside the project; tests that use it skip when it is
-absent (the project must run without it).
+absent (the project must run without it). ``spawn`` starts subprocesses that are killed and reaped at teardown
+whatever happens (use it for every long-lived subprocess; ``subprocess.run`` reaps its child itself).
 """
 
 from __future__ import annotations

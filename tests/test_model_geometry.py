@@ -465,6 +465,6 @@ def test_kernel_does_not_allocate_inside_compiled_code():
 
     env = dict(os.environ, NUMBA_NRT_STATS="1")
     out = subprocess.run([sys.executable, "-c", _ALLOCATION_SCRIPT], env=env, capture_output=True, text=True,
-                         timeout=300, check=True)
+                         timeout=1800, check=True)  # a hang guard only: a cold compile under load takes minutes
     one, many = map(int, out.stdout.split())
     assert many == one

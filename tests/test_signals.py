@@ -40,7 +40,7 @@ nt = 1
 eps = 1e-3
 neps = 2
 """
-BUDGET = 120
+BUDGET = 160
 
 
 def _env(**extra) -> dict:
