@@ -11,7 +11,9 @@ from bytecode for tens of seconds, which is why a Ctrl-C used to go unanswered f
    pool is killed) and the CLI exits with ``128 + signum`` (130 for SIGINT, 143 for SIGTERM) through
    :func:`exit_after_interrupt`, which skips the interpreter's slow finalisation once everything is flushed.
    Inside :func:`critical` (a checkpoint being written) the exception is held back until the block ends, so a
-   checkpoint is never abandoned half-way.
+   checkpoint is never abandoned half-way; in a frame that would swallow it (a finaliser, llvmlite's ctypes
+   callbacks during a numba compilation) the signal is delivered again :data:`REDELIVER_S` later. Any error
+   after the signal is treated as part of the interruption (the CLI exits 130 / 143 without a traceback).
 2. **Watchdog.** :func:`signal.set_wakeup_fd` makes the C-level handler write the signal number to a pipe at
    once, whatever the main thread is doing. A watchdog thread blocked on that pipe (no GIL held while it waits)
    gives the orderly path :data:`GRACE_S` seconds; if the process is still alive then, it runs the registered
@@ -64,6 +66,7 @@ class _State:
         self.t_signal = None        # monotonic time of that signal (as seen by the watchdog or the handler)
         self.critical_depth = 0     # main-thread critical blocks open
         self.pending = None         # signal held back by a critical block
+        self.raised = False         # Interrupted has been raised
         self.critical_lock = threading.RLock()
         self.emergency = {}         # id -> callable
         self.message = ""
@@ -108,21 +111,45 @@ def critical():
         finally:
             if main:
                 _STATE.critical_depth -= 1
-    if main and _STATE.critical_depth == 0 and _STATE.pending is not None:
+    if main and _STATE.critical_depth == 0 and _STATE.pending is not None and not _STATE.raised:
         signum, _STATE.pending = _STATE.pending, None
+        _STATE.raised = True
         raise Interrupted(signum)
 
 
+# Frames where a raised exception is swallowed ("Exception ignored in ...") instead of unwinding the program:
+# finalisers, and llvmlite's ctypes callbacks into Python (its object cache notifies numba of compiled code while
+# numba compiles; a lost exception there also breaks numba's cache save).
+_UNSAFE_PATH_PARTS = (f"{os.sep}llvmlite{os.sep}",)
+_UNSAFE_FUNCTIONS = ("__del__",)
+REDELIVER_S = 0.02
+"""Delay before a signal that arrived in an unsafe frame is delivered again (it is raised at a safe point)."""
+
+
+def _unsafe(frame) -> bool:
+    if frame is None:
+        return False
+    code = frame.f_code
+    return code.co_name in _UNSAFE_FUNCTIONS or any(p in code.co_filename for p in _UNSAFE_PATH_PARTS)
+
+
 def _handler(signum, frame):
-    if _STATE.signum is not None:
-        return  # a second signal while unwinding: the watchdog already guarantees the exit
-    _STATE.signum = signum
-    if _STATE.t_signal is None:
-        _STATE.t_signal = time.monotonic()
+    if _STATE.raised:
+        return  # a repeat while unwinding: the watchdog already guarantees the exit
+    if _STATE.signum is None:
+        _STATE.signum = signum
+        if _STATE.t_signal is None:
+            _STATE.t_signal = time.monotonic()
     if _STATE.critical_depth > 0:
-        _STATE.pending = signum
+        _STATE.pending = _STATE.signum
         return
-    raise Interrupted(signum)
+    if _unsafe(frame):
+        timer = threading.Timer(REDELIVER_S, signal.pthread_kill, (threading.main_thread().ident, signum))
+        timer.daemon = True
+        timer.start()
+        return
+    _STATE.raised = True
+    raise Interrupted(_STATE.signum)
 
 
 def _flush():
@@ -192,7 +219,7 @@ def guard(*, grace_s: float = GRACE_S):
     os.set_blocking(sig_w, False)
     old_handlers = {s: signal.getsignal(s) for s in HANDLED}
     old_fd = signal.set_wakeup_fd(sig_w, warn_on_full_buffer=False)
-    _STATE.active, _STATE.signum, _STATE.t_signal, _STATE.pending = True, None, None, None
+    _STATE.active, _STATE.signum, _STATE.t_signal, _STATE.pending, _STATE.raised = True, None, None, None, False
     _STATE.message = ""
     thread = threading.Thread(target=_watchdog, args=(sig_r, stop_r, grace_s), name="cyclecli-signal-watchdog",
                               daemon=True)
@@ -212,7 +239,7 @@ def guard(*, grace_s: float = GRACE_S):
                 os.close(fd)
         with _STATE.lock:
             _STATE.emergency.clear()
-        _STATE.active, _STATE.signum, _STATE.pending = False, None, None
+        _STATE.active, _STATE.signum, _STATE.pending, _STATE.raised = False, None, None, False
 
 
 def exit_after_interrupt(code: int) -> None:

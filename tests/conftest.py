@@ -80,9 +80,11 @@ class TrackedProcess:
         raise AssertionError(f"hang guard: nothing after {hang_guard_s} s\n{self.output}")
 
     def wait(self, *, hang_guard_s: float = 1800.0) -> int:
-        """Wait for the exit (up to the hang guard) and for the last output line; the exit code."""
+        """Wait for the exit (up to the hang guard) and for the output already written; the exit code."""
         self.popen.wait(timeout=hang_guard_s)
-        self._reader.join(timeout=hang_guard_s)
+        # End of output comes when every writer closed the pipe: a surviving grandchild keeps it open, so do not
+        # wait for it beyond reading what is buffered (milliseconds).
+        self._reader.join(timeout=10)
         return self.popen.returncode
 
     def kill(self):
@@ -97,7 +99,8 @@ class TrackedProcess:
             pass
         self.popen.wait()
         self._reader.join(timeout=10)
-        self.popen.stdout.close()
+        if not self._reader.is_alive():
+            self.popen.stdout.close()
 
 
 @pytest.fixture()

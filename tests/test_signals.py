@@ -291,3 +291,41 @@ def test_signal_at_a_random_moment_then_resume_gives_the_uninterrupted_result(sp
     for key in ("status", "n_eval", "J", "objective", "n_temperatures"):
         assert res[key] == ref[key], (key, what)
     assert (out / "excitations.toml").read_text() == ref_excitations, what
+
+
+_POOL_SCRIPT = """
+import sys, time, types
+import numpy as np
+from cyclecli.optimize.parallel import ParallelBatchEvaluator
+
+
+def batch(X):
+    m = X.shape[0]
+    return types.SimpleNamespace(tracked=np.zeros((m, 7, 3)), mean_cadence_rpm=np.full(m, 90.0),
+                                 ok=np.ones(m, dtype=bool))
+
+
+if __name__ == "__main__":
+    ev = ParallelBatchEvaluator(batch, workers=2, backend="processes")
+    ev(np.zeros((4, 27)))
+    print("workers", *[p.pid for p in ev._pool._processes.values()], flush=True)
+    time.sleep(600)
+"""
+
+
+def test_process_workers_die_with_a_sigkilled_main_process(spawn, tmp_path):
+    """SIGKILL cannot be handled: the workers go anyway (PR_SET_PDEATHSIG), no orphan keeps a core busy."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux only")
+    script = tmp_path / "pool.py"
+    script.write_text(_POOL_SCRIPT)
+    proc = spawn([sys.executable, str(script)], env=_env())
+    assert proc.wait_until(lambda: "workers" in proc.output), proc.output
+    workers = [int(p) for line in proc.output.splitlines() if line.startswith("workers") for p in line.split()[1:]]
+    assert len(workers) == 2 and all(_alive(p) for p in workers)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.popen.wait()
+    end = time.monotonic() + HANG_GUARD_S  # the kernel acts at once; the guard only stops a hung test
+    while any(_alive(p) for p in workers) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert not [p for p in workers if _alive(p)]

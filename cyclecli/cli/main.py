@@ -9,6 +9,7 @@ exit 130 and 143 within seconds (:mod:`cyclecli.signals`).
 from __future__ import annotations
 
 import importlib
+import logging
 import signal
 import sys
 from pathlib import Path
@@ -79,6 +80,15 @@ class LazyGroup(click.Group):
                 if signals.received() is not None:  # a command that handled the signal itself (optimize)
                     signals.exit_after_interrupt(exc.exit_code)
                 raise
+            except Exception:
+                signum = signals.received()
+                if signum is None:
+                    raise
+                # the signal's exception was swallowed somewhere (a __del__, a library) and this error followed:
+                # it is part of the interruption, not a bug to report with a traceback
+                logging.getLogger(__name__).debug("error after %s", signal.Signals(signum).name, exc_info=True)
+                click.secho("interrupted", fg="yellow", err=True)
+                signals.exit_after_interrupt(signals.exit_code_for(signum))
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

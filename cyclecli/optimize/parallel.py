@@ -84,7 +84,11 @@ PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent(parent_pid: int) -> None:
-    """Linux: have the kernel SIGKILL this worker when the main process ends, however it ends."""
+    """Linux: have the kernel SIGKILL this worker when the main process ends, however it ends.
+
+    ``PR_SET_PDEATHSIG`` fires when the *thread* that started the worker exits; ``ProcessPoolExecutor`` starts
+    workers from the thread that submits work, here the main thread, which lives as long as the process.
+    """
     if not sys.platform.startswith("linux"):  # pragma: no cover
         return
     try:
@@ -225,11 +229,6 @@ class ParallelBatchEvaluator:
             return BatchOutcome.of(self.func(X))
         chunks = [c for c in np.array_split(X, min(self.workers, X.shape[0])) if c.shape[0]]
         return BatchOutcome.concatenate(self._pool.map(_run_chunk, chunks))
-
-    def worker_pids(self) -> list[int]:
-        """Process ids of the live worker processes (empty for the threads backend)."""
-        procs = getattr(self._pool, "_processes", None) or {}
-        return [p.pid for p in list(procs.values()) if p.is_alive()]
 
     def kill(self):
         """Kill the worker processes at once (SIGKILL) and reap them; for an interrupt, where a worker may be

@@ -322,16 +322,21 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                 save_checkpoint(checkpoint_path, make_checkpoint(
                     boundary, fingerprint=fp, wall_time_s=wall, final=final,
                     counters=counters if converged else last["counters"]))
+    except Exception:
+        if signals.received() is None:
+            raise
+        # After SIGINT/SIGTERM any error is its consequence: the signal's exception can be raised inside code that
+        # swallows it (a __del__, numba's compiler) and leave that code in a broken state (seen: numba's cache
+        # "no compiled object yet" after an interrupted compile). Treat it as the interruption it is.
+        logger.debug("error after %s, treated as the interruption", signal.Signals(signals.received()).name,
+                     exc_info=True)
+        raise _interrupted(last, checkpoint_path, signals.received()) from None
     except KeyboardInterrupt as exc:
         # The checkpoint of the last finished temperature is on disk already (written atomically, never cut by a
         # signal); write it only if that write had not completed. The final checkpoint is all or nothing too.
         if checkpoint_path is not None and last["state"] is not None and not last["saved"]:
             save(last["state"], counters=last["counters"])
-        st = last["state"]
-        on_disk = checkpoint_path is not None and st is not None
-        raise OptimizationInterrupted(checkpoint_path if on_disk else None, st["n_eval"] if st else 0,
-                                      n_temperatures=st["n_temperatures"] if st else 0,
-                                      signum=getattr(exc, "signum", signal.SIGINT)) from None
+        raise _interrupted(last, checkpoint_path, getattr(exc, "signum", signal.SIGINT)) from None
     return OptimizationResult(x=to_model_vector(x_best), f=float(res.f), j=float(info.j[0]),
                               cadence_rpm=float(info.cadence_rpm[0]), status=res.status.value, message=res.message,
                               n_eval=int(res.n_eval), n_wasted=int(res.n_wasted),
@@ -339,6 +344,14 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                               n_out_of_band=counters["n_out_of_band"], n_not_steady=counters["n_not_steady"],
                               seed=int(seed), wall_time_s=float(wall), resumed=bool(resume),
                               tracked=np.asarray(best_sim.tracked, dtype=float)[0], anneal=res)
+
+
+def _interrupted(last: dict, checkpoint_path, signum: int) -> OptimizationInterrupted:
+    """The exception naming the checkpoint on disk (None if this run wrote none yet)."""
+    st = last["state"]
+    on_disk = checkpoint_path is not None and st is not None and last["saved"]
+    return OptimizationInterrupted(checkpoint_path if on_disk else None, st["n_eval"] if st else 0,
+                                   n_temperatures=st["n_temperatures"] if st else 0, signum=signum)
 
 
 def resume_checkpoint_path(out_dir, /) -> Path:
