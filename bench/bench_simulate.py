@@ -41,13 +41,13 @@ def main():
     theta_end = y0[0] + 8 * math.pi
     hist = np.empty((20000, S.NREC_CORE))
     h = model.tables.integrator.step_s
-    S._integrate(y0, exc, edges, 1, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())  # compile
+    S._integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())  # compile
     numba.set_num_threads(1)
     t_int, t_cpu, t_sim = [], [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         c0 = time.process_time()
-        n, status = S._integrate(y0, exc, edges, 1, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())
+        n, status = S._integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())
         t_cpu.append(time.process_time() - c0)
         t_int.append(time.perf_counter() - t0)
         t0 = time.perf_counter()

@@ -97,12 +97,13 @@ def main():
                       f"({S.TRACKED_KEYS[int(np.argmax(errs[-1]))]})")
         y0 = S.initial_state(model, pats[1][1], compiled=cm)
         hist = np.empty((20000, S.NREC_CORE))
-        args_i = (y0, S._exc_array(pats[1][1]), S._edges(pats[1][1], cm), S._METHOD_CODES[method], step,
+        args_i = (y0, S._exc_array(pats[1][1]), S._edges(pats[1][1], cm), step,
                   y0[0] + 8 * math.pi, 10.0, hist, False, -np.inf, *cm.args())
-        S._integrate(*args_i)
+        integrate = S._fixed_step(method)
+        integrate(*args_i)
         for _ in range(9):
             c0 = time.process_time()
-            S._integrate(*args_i)
+            integrate(*args_i)
             times.append(time.process_time() - c0)
         e = 100 * np.array(errs)
         worst = e.max(axis=1)

@@ -10,10 +10,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from cyclecli.model import dynamics as D
+from cyclecli.model import experimental as E
 from cyclecli.model import kinematics as K
 from cyclecli.model import simulate as S
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.model import CrankLoadMode, FrictionTable, KneeModel, KneeTable, load_model
+from cyclecli.model.tabulation import Geometry
 
 GROUPS = {"PSOAS": (200, 340, 0.3), "GMAX": (340, 130, 0.5), "VAS": (300, 110, 0.5), "HAMS": (10, 240, 0.3),
           "SOL": (350, 132, 0.4), "BFsh": (160, 300, 0.3), "GAS": (20, 260, 0.3), "RF": (240, 100, 0.3),
@@ -59,18 +61,21 @@ def test_fused_leg_kernel_equals_the_separate_routes(model):
             np.testing.assert_allclose(a, b, atol=1e-10)
 
 
-def test_energy_is_conserved_without_muscles_damping_and_load(model):
+@pytest.mark.parametrize(("geometry", "bound"), [(Geometry.EXACT, 1e-6), (Geometry.TABULATED, 3e-5)])
+def test_energy_is_conserved_without_muscles_damping_and_load(model, geometry, bound):
     """Muscles off, no damping, no load, no friction: total energy constant (rtol 1e-10 reference solver).
 
     Linear joint springs (a conservative potential, included in the energy) keep the passive linkage away from
     the straight-knee singularity; the crank carries only its own and the pedals' inertia, so the legs exchange
-    a large fraction of their energy with the crank.
+    a large fraction of their energy with the crank. The energy is computed with the exact geometry; the
+    tabulated equations of motion (interpolated mass matrix and velocity terms) conserve it to 1.0e-5 of the
+    largest kinetic energy over the 2 s (measured), the exact ones to better than 1e-6.
     """
     t = model.tables
     m0 = model.replace(friction=FrictionTable(0.0, 0.0, 0.0),
                        crank_load=dataclasses.replace(t.crank_load, mode=CrankLoadMode.NONE,
                                                       bearing_damping_Nms_per_rad=0.0, equivalent_inertia_kgm2=0.0))
-    cm = S.compile_model(m0, muscles_on=False)
+    cm = S.compile_model(m0, muscles_on=False, geometry=geometry)
     k, zr = 30.0, np.radians([75.0, 80.0, 5.0])
     cm.sc[15:18] = k
     cm.sc[18:21] = zr
@@ -101,7 +106,7 @@ def test_energy_is_conserved_without_muscles_damping_and_load(model):
     energy = np.array(energy)
     total = energy.sum(axis=1)
     assert np.ptp(energy[:, 0]) > 5.0  # energy is really exchanged
-    assert np.ptp(total) / energy[:, 0].max() < 1e-6
+    assert np.ptp(total) / energy[:, 0].max() < bound
 
 
 def test_power_balance_with_muscles_and_load(model, reference):
@@ -182,7 +187,7 @@ def test_etdrk4_is_rk4_for_the_mechanics(model):
 
 def test_phi_functions_match_their_closed_forms():
     for z in (-700.0, -30.0, -2.0, -1.0000001, -0.9999999, -0.3, -1e-6, 0.0, 1e-6, 0.5, 0.9999999, 1.0000001, 3.0):
-        e, p1, p2, p3 = S._phi123(z)
+        e, p1, p2, p3 = E._phi123(z)
         assert e == pytest.approx(math.exp(z), rel=1e-14, abs=1e-300)
         if abs(z) > 0.1:
             assert p1 == pytest.approx(math.expm1(z) / z, rel=1e-13)
@@ -235,6 +240,9 @@ def test_inverse_dynamics_recovers_the_models_joint_moments(model, pattern, refe
         tau = np.stack([h[f"tau_mus_{j}_R"] + h[f"tau_damp_{j}_R"] for j in ("hip", "knee", "ankle")], axis=-1)
         return idr, tau, h
 
+    idr, tau, _ = routes(reference, model)  # tabulated geometry (the default): consistent to 2e-3 of the peak
+    assert np.abs(idr.ankle_moment_Nm + tau[:, 2]).max() < 2e-3 * np.abs(tau[:, 2]).max()
+    reference = S.simulate(model, pattern, integrator="rk4", geometry=Geometry.EXACT)
     idr, tau, h = routes(reference, model)
     np.testing.assert_allclose(idr.ankle_moment_Nm, -tau[:, 2], atol=1e-8)
     a1 = model.geo[2] + h["hip_R"]
@@ -252,11 +260,17 @@ def test_inverse_dynamics_recovers_the_models_joint_moments(model, pattern, refe
                                atol=2e-3)
 
     pin = model.replace(knee=KneeTable(kinematics=KneeModel.PIN))
-    sim = S.simulate(pin, pattern, revolutions=2)
+    sim = S.simulate(pin, pattern, revolutions=2, geometry=Geometry.EXACT)
     assert sim.ok
     idr, tau, _ = routes(sim, pin)
     for name, j in (("hip_moment_Nm", 0), ("knee_moment_Nm", 1), ("ankle_moment_Nm", 2)):
         np.testing.assert_allclose(getattr(idr, name), -tau[:, j], atol=1e-8)
+    # tabulated equations of motion: the recorded pedal force is solved from the exact leg equations with the
+    # interpolated accelerations, consistent to the interpolation error (measured 4e-4 of the peak moment)
+    sim = S.simulate(pin, pattern, revolutions=2)
+    idr, tau, _ = routes(sim, pin)
+    for name, j in (("hip_moment_Nm", 0), ("knee_moment_Nm", 1), ("ankle_moment_Nm", 2)):
+        assert np.abs(getattr(idr, name) + tau[:, j]).max() < 2e-3 * np.abs(tau[:, j]).max(), name
 
 
 def test_reported_curves_are_plausible(reference):

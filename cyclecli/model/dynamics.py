@@ -149,48 +149,57 @@ def mass_and_bias(qd, mass, inertia, crank_inertia, gravity, tau, jz, zdd_c, jac
             mm[i, j] = 0.0
     mm[0, 0] = crank_inertia
     for leg in range(2):
-        ip = 2 if leg == 0 else 1
-        # generalised joint torques -> q
+        leg_mass_and_bias_into(leg, 2 if leg == 0 else 1, mass, inertia, gravity, tau, jz, zdd_c, jac, acc_c, mm, bias)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def leg_mass_and_bias_into(leg, ip, mass, inertia, gravity, tau, jz, zdd_c, jac, acc_c, mm, bias):
+    """Add one leg's terms to the mass matrix ``mm`` and right-hand side ``bias`` of :func:`mass_and_bias`.
+
+    ``ip`` is the index of this leg's pedal angle in q (2 right, 1 left). With ``mm``, ``bias`` zeroed, ``tau``
+    zero and unit rates this gives the leg's own terms, which :mod:`cyclecli.model.tabulation` tabulates.
+    """
+    # generalised joint torques -> q
+    for i in range(3):
+        bias[0] += jz[leg, i, 0] * tau[leg, i]
+        bias[ip] += jz[leg, i, 1] * tau[leg, i]
+    for s in range(3):
+        row = _SEG_POINTS[s]
+        # COM Jacobian with respect to q: non-zero columns theta (t) and this leg's pedal angle (p)
+        jtx = jpx = jty = jpy = 0.0
+        ac_x = acc_c[leg, row, 0]
+        ac_y = acc_c[leg, row, 1]
         for i in range(3):
-            bias[0] += jz[leg, i, 0] * tau[leg, i]
-            bias[ip] += jz[leg, i, 1] * tau[leg, i]
-        for s in range(3):
-            row = _SEG_POINTS[s]
-            # COM Jacobian with respect to q: non-zero columns theta (t) and this leg's pedal angle (p)
-            jtx = jpx = jty = jpy = 0.0
-            ac_x = acc_c[leg, row, 0]
-            ac_y = acc_c[leg, row, 1]
-            for i in range(3):
-                jtx += jac[leg, row, 0, i] * jz[leg, i, 0]
-                jpx += jac[leg, row, 0, i] * jz[leg, i, 1]
-                jty += jac[leg, row, 1, i] * jz[leg, i, 0]
-                jpy += jac[leg, row, 1, i] * jz[leg, i, 1]
-                ac_x += jac[leg, row, 0, i] * zdd_c[leg, i]
-                ac_y += jac[leg, row, 1, i] * zdd_c[leg, i]
-            # angular Jacobian: femur (1, 0, 0), tibia (1, -1, 0), foot (1, -1, 1) in z
-            w_t = jz[leg, 0, 0]
-            w_p = jz[leg, 0, 1]
-            alpha_c = zdd_c[leg, 0]
-            if s >= 1:
-                w_t -= jz[leg, 1, 0]
-                w_p -= jz[leg, 1, 1]
-                alpha_c -= zdd_c[leg, 1]
-            if s == 2:
-                w_t += jz[leg, 2, 0]
-                w_p += jz[leg, 2, 1]
-                alpha_c += zdd_c[leg, 2]
-            m = mass[s]
-            ii = inertia[s]
-            gy = ac_y + gravity
-            bias[0] -= m * (jtx * ac_x + jty * gy) + ii * w_t * alpha_c
-            bias[ip] -= m * (jpx * ac_x + jpy * gy) + ii * w_p * alpha_c
-            mtt = m * (jtx * jtx + jty * jty) + ii * w_t * w_t
-            mtp = m * (jtx * jpx + jty * jpy) + ii * w_t * w_p
-            mpp = m * (jpx * jpx + jpy * jpy) + ii * w_p * w_p
-            mm[0, 0] += mtt
-            mm[0, ip] += mtp
-            mm[ip, 0] += mtp
-            mm[ip, ip] += mpp
+            jtx += jac[leg, row, 0, i] * jz[leg, i, 0]
+            jpx += jac[leg, row, 0, i] * jz[leg, i, 1]
+            jty += jac[leg, row, 1, i] * jz[leg, i, 0]
+            jpy += jac[leg, row, 1, i] * jz[leg, i, 1]
+            ac_x += jac[leg, row, 0, i] * zdd_c[leg, i]
+            ac_y += jac[leg, row, 1, i] * zdd_c[leg, i]
+        # angular Jacobian: femur (1, 0, 0), tibia (1, -1, 0), foot (1, -1, 1) in z
+        w_t = jz[leg, 0, 0]
+        w_p = jz[leg, 0, 1]
+        alpha_c = zdd_c[leg, 0]
+        if s >= 1:
+            w_t -= jz[leg, 1, 0]
+            w_p -= jz[leg, 1, 1]
+            alpha_c -= zdd_c[leg, 1]
+        if s == 2:
+            w_t += jz[leg, 2, 0]
+            w_p += jz[leg, 2, 1]
+            alpha_c += zdd_c[leg, 2]
+        m = mass[s]
+        ii = inertia[s]
+        gy = ac_y + gravity
+        bias[0] -= m * (jtx * ac_x + jty * gy) + ii * w_t * alpha_c
+        bias[ip] -= m * (jpx * ac_x + jpy * gy) + ii * w_p * alpha_c
+        mtt = m * (jtx * jtx + jty * jty) + ii * w_t * w_t
+        mtp = m * (jtx * jpx + jty * jpy) + ii * w_t * w_p
+        mpp = m * (jpx * jpx + jpy * jpy) + ii * w_p * w_p
+        mm[0, 0] += mtt
+        mm[0, ip] += mtp
+        mm[ip, 0] += mtp
+        mm[ip, ip] += mpp
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -296,8 +305,8 @@ def pedal_force(leg, qdd, mass, inertia, gravity, tau, jz, zdd_c, jac, acc_c):
     return (a11 * b0 - a01 * b1) / det, (-a01 * b0 + a00 * b1) / det
 
 
-__all__ = ["FOOT_COM", "LOOP_TOLERANCE_M", "Workspace", "legs_kinematics", "mass_and_bias", "mechanical_energy",
-           "pedal_force", "solve3"]
+__all__ = ["FOOT_COM", "LOOP_TOLERANCE_M", "Workspace", "leg_mass_and_bias_into", "legs_kinematics", "mass_and_bias",
+           "mechanical_energy", "pedal_force", "solve3"]
 
 
 def _args(model):

@@ -24,17 +24,9 @@ Integrators (:class:`cyclecli.model.model.Integrator`):
   quantity's RMS at 1 ms on the test and example patterns, at most 0.44 % over 17 random patterns around the
   example; the error falls 4.6-16 fold per halving of the step. The fibres are stiff (``d l_M'/d l_M`` down to
   -2200 1/s), which caps RK4 at about 1.25 ms (stability) and makes 1.5 ms inaccurate (up to 4.8 %).
-* ``etdrk4`` (experimental): exponential time differencing RK4 (Cox & Matthews 2002) with the diagonal fibre
-  stiffness and activation rates as the linear part (exactly RK4 for the mechanics). Measured no better than
-  RK4: at 1 ms the same on the test and example patterns but up to 1.25 % on the random ones, and at 2 ms median
-  0.29 %, up to 7.9 %. Not the default.
-* ``ros2``: the two-stage linearly implicit Rosenbrock W-method ROS2 (Verwer et al. 1999; order 2
-  for any Jacobian approximation, L-stable for the exact one) with a fixed step and the Jacobian approximated by
-  its diagonal for the fibre lengths and activations (``d l_M'/d l_M`` from the muscle kernel; ``-(c1 u + c2)``
-  or ``-c2`` for activation, NH98 eq. 2) and zero for the mechanical states. The mechanics are then integrated by
-  the explicit trapezoidal (Heun) rule while the stiff fibre states (eigenvalues down to about -1e4 1/s at low
-  activation with a taut tendon) are integrated stably. Stable at large steps but inaccurate: 5 % error at 1 ms,
-  2 % at 0.5 ms.
+* ``etdrk4``, ``ros2`` (experimental, :mod:`cyclecli.model.experimental`, compiled only when selected):
+  exponential time differencing RK4 (no better than RK4 at 1 ms, up to 7.9 % at 2 ms) and the linearly implicit
+  Rosenbrock ROS2 (stable at large steps, 5 % error at 1 ms).
 * ``radau``: scipy ``solve_ivp(method="Radau")`` at tight tolerance on the same compiled right-hand side: the
   reference integrator.
 
@@ -48,7 +40,9 @@ Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -57,13 +51,12 @@ import numba
 import numpy as np
 
 from cyclecli.conventions import GRAVITY_M_S2, TRACKED_QUANTITIES, crank_torque
-from cyclecli.model.activation import activation_decay_rate, activation_rate_scalar
+from cyclecli.model.activation import activation_rate_scalar
 from cyclecli.model.crankload import MODE_CODES, crank_load_torque, rpm_to_rad_s
 from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_force, solve3
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
 from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial_guess
 from cyclecli.model.muscle import (
-    _INV_FACTORIAL,
     HillCurves,
     equilibrium_fiber_lengths,
     pack_muscle_parameters,
@@ -78,6 +71,15 @@ from cyclecli.model.musclegeometry import (
     load_hill_curves,
     load_muscle_geometry,
     mtu_length_and_moment_arms_into,
+)
+from cyclecli.model.tabulation import (
+    DEFAULT_GRID,
+    NV,
+    Geometry,
+    build_leg_table,
+    interpolate_leg,
+    tabulated_kinematics,
+    tabulated_mass_and_bias,
 )
 
 logger = logging.getLogger(__name__)
@@ -151,6 +153,10 @@ class CompiledModel:
         Packed Hill curve constants.
     group_index : ndarray of int64, shape (15,)
         Excitation group of each muscle.
+    table_nodes, table_grid : ndarray
+        Tabulated leg geometry (:class:`~cyclecli.model.tabulation.LegTable`); empty arrays for the exact path.
+    geometry : Geometry
+        How the right-hand side evaluates the leg geometry.
     muscles : MuscleSet
     model : BicycleRiderModel
     """
@@ -168,19 +174,30 @@ class CompiledModel:
     muscle_params: np.ndarray
     curve_params: np.ndarray
     group_index: np.ndarray
+    table_nodes: np.ndarray
+    table_grid: np.ndarray
+    geometry: Geometry
     muscles: object
     model: object
 
-    def args(self):
-        """Positional arguments of the compiled functions (the Horner codes in place of the exponents)."""
+    def args(self, *, exact=False):
+        """Positional arguments of the compiled functions (the Horner codes in place of the exponents); with
+        ``exact`` the empty table, so that the right-hand side uses the exact geometry.
+        """
+        tab = (_NO_TABLE, _NO_GRID) if exact else (self.table_nodes, self.table_grid)
         return (self.geo, self.tx_table, self.ty_table, self.com_local, self.mass, self.inertia, self.sc,
-                self.horner_codes, self.coefficients, self.muscle_params, self.curve_params, self.group_index)
+                self.horner_codes, self.coefficients, self.muscle_params, self.curve_params, self.group_index, *tab)
+
+
+_NO_TABLE = np.zeros((1, 1, 4, NV))
+_NO_GRID = np.zeros(0)
 
 
 _COMPILED_CACHE: dict = {}
 
 
-def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_deg=0.0) -> CompiledModel:
+def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_deg=0.0,
+                  geometry=Geometry.TABULATED, table_grid=DEFAULT_GRID) -> CompiledModel:
     """Pack a :class:`~cyclecli.model.model.BicycleRiderModel` into the arrays of the compiled hot path.
 
     Parameters
@@ -192,8 +209,14 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
         Gravitational acceleration (0 for gravity-free tests).
     ramp_deg : float
         Width of the excitation edge ramp (deg); 0 = sharp blocks as in NH98.
+    geometry : Geometry
+        ``TABULATED`` (default): the leg geometry is tabulated once here (:mod:`~cyclecli.model.tabulation`)
+        and interpolated in the right-hand side; ``EXACT``: loop closure and polynomials at every evaluation.
+    table_grid : TableGrid
+        Grid of the table.
     """
-    key = (id(model), muscles_on, gravity_m_s2, ramp_deg)
+    geometry = Geometry(geometry)
+    key = (id(model), muscles_on, gravity_m_s2, ramp_deg, geometry, table_grid)
     hit = _COMPILED_CACHE.get(key)
     if hit is not None and hit.model is model:
         return hit
@@ -201,8 +224,8 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     if muscles_on:
         muscles = MuscleSet.from_parameter_set(t.muscles.parameter_set, geometry_scale=t.rider.geometry_scale,
                                                path=model.muscle_file)
-        geometry = load_muscle_geometry(model.muscle_file)
-        exponents, coefficients = geometry.exponents, geometry.coefficients
+        mgeo = load_muscle_geometry(model.muscle_file)
+        exponents, coefficients = mgeo.exponents, mgeo.coefficients
         mp15 = pack_muscle_parameters(peak_isometric_force_N=muscles.peak_isometric_force_N,
                                       optimal_fiber_length_m=muscles.optimal_fiber_length_m,
                                       tendon_slack_length_m=muscles.tendon_slack_length_m,
@@ -244,14 +267,19 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     sc[SC["ankle_min"]] = math.radians(jl.ankle_plantarflexion_limit_deg)
     sc[SC["ankle_max"]] = math.radians(jl.ankle_dorsiflexion_limit_deg)
     sc[SC["ankle_k"]] = jl.ankle_stiffness_Nm_per_rad2
+    hcodes = horner_codes(np.ascontiguousarray(exponents))
+    coefficients = np.ascontiguousarray(coefficients)
+    nodes, grid = _NO_TABLE, _NO_GRID
+    if geometry is Geometry.TABULATED:
+        table = build_leg_table((model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local, model.mass_kg,
+                                 model.inertia_kgm2, sc, hcodes, coefficients), grid=table_grid)
+        nodes, grid = table.nodes, table.grid
     cm = CompiledModel(geo=model.geo, tx_table=model.knee.tx_table, ty_table=model.knee.ty_table,
                        com_local=model.com_local, mass=model.mass_kg, inertia=model.inertia_kgm2, sc=sc,
-                       exponents=np.ascontiguousarray(exponents),
-                       coefficients=np.ascontiguousarray(coefficients),
-                       horner_codes=horner_codes(np.ascontiguousarray(exponents)),
+                       exponents=np.ascontiguousarray(exponents), coefficients=coefficients, horner_codes=hcodes,
                        muscle_params=np.asfortranarray(mp),  # columns contiguous: the muscle loop vectorises
-                       curve_params=curves, group_index=muscle_group_index(groups), muscles=muscles,
-                       model=model)
+                       curve_params=curves, group_index=muscle_group_index(groups), table_nodes=nodes,
+                       table_grid=grid, geometry=geometry, muscles=muscles, model=model)
     if len(_COMPILED_CACHE) > 16:
         _COMPILED_CACHE.clear()
     _COMPILED_CACHE[key] = cm
@@ -278,12 +306,13 @@ def _new_work():
     tau_mus = np.zeros((2, 3))
     mm = np.zeros((3, 3))
     vec = np.zeros((3, 3))  # rows: bias, qdd, spare
-    return z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec
+    tv = np.zeros((2, NV))  # interpolated leg table values
+    return z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec):
+         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv):
     """dy/dt of the 66-state model; with ``stiff`` also the diagonal fibre Jacobian in ``mus[5]``.
 
     ``fresh_u`` requests the excitations; otherwise those of the previous call are reused when the crank angle
@@ -292,11 +321,20 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
     The excitations are evaluated at the crank angle clamped to ``[clamp[0], clamp[1]]``: the fixed-step
     integrators keep each step between two excitation edges and clamp so that no stage sees the next block.
 
+    With a table (``tgrid`` not empty) the leg geometry is interpolated (:mod:`~cyclecli.model.tabulation`);
+    then ``pos``, ``jac``, ``acc_c`` and ``zdd_c`` are not filled (:func:`_record` needs the exact kinematics).
+
     Returns the largest loop residual (m); NaN or > 1e-9 means the configuration is not reachable.
     """
     qd = y[3:6]
-    res = legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
-                            acc_c)
+    tabbed = (tgrid.shape[0] > 0 and interpolate_leg(tab, tgrid, y[0], y[2], tv, 0)
+              and interpolate_leg(tab, tgrid, y[0] + math.pi, y[1], tv, 1))
+    if tabbed:
+        res = 0.0
+        tabulated_kinematics(tv, y[3], y[4], y[5], z, zd, jz)
+    else:
+        res = legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
+                                acc_c)
     for leg in range(2):
         for j in range(3):
             tau_mus[leg, j] = 0.0
@@ -320,7 +358,14 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
         # no array views below (each costs an atomic reference count increment and decrement)
         for leg in range(2):
             o = leg * N_MUS_LEG
-            mtu_length_and_moment_arms_into(hcodes, coefs, sc[13], z[leg, 0], z[leg, 1], z[leg, 2], mus, 0, o, ma, leg)
+            if tabbed:
+                for m in range(N_MUS_LEG):
+                    mus[0, o + m] = tv[leg, 20 + m]
+                    for j in range(3):
+                        ma[leg, m, j] = tv[leg, 35 + 3 * m + j]
+            else:
+                mtu_length_and_moment_arms_into(hcodes, coefs, sc[13], z[leg, 0], z[leg, 1], z[leg, 2], mus, 0, o, ma,
+                                                leg)
             for m in range(N_MUS_LEG):
                 mus[1, o + m] = -(ma[leg, m, 0] * zd[leg, 0] + ma[leg, m, 1] * zd[leg, 1]
                                   + ma[leg, m, 2] * zd[leg, 2])
@@ -360,13 +405,27 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
             mus[5, i] = 0.0
     bias = vec[0]
     qdd = vec[1]
-    mass_and_bias(qd, mass, inertia, sc[0], sc[1], tau, jz, zdd_c, jac, acc_c, pos, mm, bias)
+    if tabbed:
+        tabulated_mass_and_bias(tv, qd, sc[0], sc[1], tau, jz, mm, bias)
+    else:
+        mass_and_bias(qd, mass, inertia, sc[0], sc[1], tau, jz, zdd_c, jac, acc_c, pos, mm, bias)
     bias[0] += crank_load_torque(qd[0], int(sc[6]), sc[7], sc[8], sc[9], sc[5])
     solve3(mm, bias, qdd)
     for i in range(3):
         dy[i] = qd[i]
         dy[3 + i] = qdd[i]
     return res
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c):
+    """Exact kinematics at ``y`` for :func:`_record` after a tabulated right-hand side (which leaves the point
+    kinematics unfilled); warm-started from the interpolated joint angles. Returns the loop residual.
+    """
+    if tgrid.shape[0] == 0:
+        return res
+    return legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
+                             acc_c)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -418,9 +477,9 @@ def _record(row, t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia,
-               sc, hcodes, coefs, mp, cp, gidx):
-    """Fixed-step integration from ``y0`` until the crank angle reaches ``theta_end``.
+def _integrate(y0, exc, edges, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia, sc,
+               hcodes, coefs, mp, cp, gidx, tab, tgrid):
+    """Fixed-step RK4 integration from ``y0`` until the crank angle reaches ``theta_end``.
 
     Parameters
     ----------
@@ -429,8 +488,6 @@ def _integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from
         Steps are shortened to end on the next edge (predicted from the crank velocity and acceleration), and
         all stages of a step see the excitations of the block the step started in, so the discontinuities of
         u cost no accuracy.
-    method : int
-        0 = ROS2 (linearly implicit, diagonal fibre/activation Jacobian), 1 = RK4.
     hist : ndarray, shape (n_max, n_cols)
         History rows (one per step start and one at the end).
     rec_from : float
@@ -439,159 +496,115 @@ def _integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from
     Returns
     -------
     (n_rows, status) : ints
+
+    Notes
+    -----
+    The experimental integrators (ROS2, ETDRK4) live in :mod:`cyclecli.model.experimental` and are compiled
+    only when selected, so the default path compiles one step loop with two right-hand side call sites.
     """
-    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec = _new_work()
+    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = _new_work()
+    _initial_guesses(y0, geo, txt, tyt, z)
+    n = y0.shape[0]
+    y = y0.copy()
+    stages = np.empty((5, n))  # rows: k1 .. k4, stage state
+    clamp = np.empty(2)
+    return _integrate_steps(y, stages, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec,
+                            tv, exc, edges, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass,
+                            inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _initial_guesses(y0, geo, txt, tyt, z):
+    """Two-link starting points of both loop solvers at the state ``y0`` (written into ``z[leg, :2]``)."""
     for leg in range(2):
         theta = y0[0] + (0.0 if leg == 0 else math.pi)
         ip = 2 if leg == 0 else 1
         z[leg, 0], z[leg, 1] = initial_guess(theta, y0[ip], geo, txt, tyt)
-    n = y0.shape[0]
-    y = y0.copy()
-    f0 = np.empty(n)
-    f1 = np.empty(n)
-    k1 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    ytmp = np.empty(n)
-    w = np.ones(n)
-    etd = np.empty((8, n))
-    clamp = np.empty(2)
-    return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma,
-                            tau, tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
-                            geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _phi123(z):
-    """``(exp(z), phi1(z), phi2(z), phi3(z))`` with ``phi_k(z) = sum_j z^j / (j + k)!`` (accurate for all z).
+def _block_window(theta, edges, clamp):
+    """Write into ``clamp`` the excitation edges (absolute crank angles) before and after ``theta``."""
+    n_edges = edges.shape[0]
+    if n_edges == 0:
+        clamp[0] = -np.inf
+        clamp[1] = np.inf
+        return
+    two_pi = 2.0 * math.pi
+    base = two_pi * math.floor(theta / two_pi)
+    tm = theta - base
+    j = 0
+    while j < n_edges and edges[j] <= tm + 1e-7:
+        j += 1
+    e_next = edges[j] if j < n_edges else edges[0] + two_pi
+    e_prev = edges[j - 1] if j > 0 else edges[n_edges - 1] - two_pi
+    clamp[0] = base + e_prev
+    clamp[1] = base + e_next
 
-    ``|z| < 1``: Horner series of phi3 to 17 terms (truncation < 1e-17 relative), then the recurrence
-    ``phi_{k-1} = z phi_k + 1/(k-1)!``; otherwise the closed forms ``phi1 = (e^z - 1)/z`` and so on, which lose at
-    most a few ulps for ``|z| >= 1``.
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _state_status(res, y, z, vec):
+    """STATUS_FAILED for an unclosable loop, a non-finite acceleration or a blow-up; else STATUS_OK."""
+    if not res < 1e-9 or not math.isfinite(vec[1, 0] + vec[1, 1] + vec[1, 2]):
+        return STATUS_FAILED
+    if abs(y[3]) > MAX_CRANK_SPEED_RAD_S or abs(y[4]) > MAX_PEDAL_SPEED_RAD_S or abs(y[5]) > MAX_PEDAL_SPEED_RAD_S:
+        return STATUS_FAILED  # numerical blow-up: no rider pedals like this
+    if abs(z[0, 2]) > MAX_ANKLE_ANGLE_RAD or abs(z[1, 2]) > MAX_ANKLE_ANGLE_RAD:
+        return STATUS_FAILED  # the foot turned over the pedal
+    return STATUS_OK
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _edge_step(h, theta, omega, alpha, clamp, n_edges):
+    """The step: ``h``, shortened to end on the next excitation edge ``clamp[1]`` if it comes within the step
+    (predicted from the crank speed ``omega`` and acceleration ``alpha``).
     """
-    if abs(z) < 1.0:
-        p3 = _INV_FACTORIAL[19]
-        for j in range(18, 2, -1):
-            p3 = p3 * z + _INV_FACTORIAL[j]
-        p2 = z * p3 + 0.5
-        p1 = z * p2 + 1.0
-        return z * p1 + 1.0, p1, p2, p3
-    e = math.exp(z)
-    p1 = (e - 1.0) / z
-    p2 = (p1 - 1.0) / z
-    return e, p1, p2, (p2 - 0.5) / z
+    if n_edges == 0:
+        return h
+    dth = clamp[1] - theta
+    if omega > 0.0 and omega * h + 0.5 * alpha * h * h > dth:
+        disc = omega * omega + 2.0 * alpha * dth
+        hs = 2.0 * dth / (omega + math.sqrt(disc)) if disc > 0.0 else dth / omega
+        if hs > h:
+            hs = h
+        if hs < 1e-9:
+            hs = 1e-9
+        return hs
+    return h
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc, hcodes,
-                 coefs, mp, cp, gidx, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec):
-    """One exponential time-differencing RK4 step (Cox & Matthews 2002) with a diagonal linear part.
-
-    ``y' = c * y + N(y)`` per state, with ``c`` frozen over the step: 0 for the six mechanical states (the step
-    is then exactly classical RK4 for them), ``dv_M/dl_M`` of each fibre from the stiff kernel evaluated in
-    ``f0`` (``mus[5]``), and ``-k`` for each activation (NH98 eq. 2: ``k = c1 u + c2`` when ``u >= a`` at the step
-    start, ``c2`` otherwise; exact, since u is constant within a step and a does not cross u). The
-    stiff fibre and activation decays are integrated by their exponentials, so the step is not limited by the
-    fastest fibre (RK4 needs ``|h c| < 2.78``). ``f0`` holds ``f(y)`` on entry; ``yb``, ``k3``, ``k4``, ``yc``
-    and ``f1`` are work arrays; ``etd`` rows: c, e^(hc), e^(hc/2), Q, F1, F2, F3, y_a.
-
-    References
-    ----------
-    Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
-    Kassam A-K, Trefethen LN (2005) Fourth-order time-stepping for stiff PDEs. SIAM J Sci Comput 26:1214-1233.
-    """
-    n = y.shape[0]
-    h6 = hs / 6.0
-    for i in range(n):
-        if i < 6:
-            c = 0.0
-            etd[1, i] = 1.0
-            etd[2, i] = 1.0
-            etd[3, i] = 0.5 * hs
-            etd[4, i] = h6
-            etd[5, i] = h6
-            etd[6, i] = h6
-        else:
-            if i < 6 + N_MUS:
-                c = mus[5, i - 6]
-            else:
-                m = i - 6 - N_MUS
-                c = -activation_decay_rate(mus[4, m], y[i], sc[10], sc[11])  # NH98 eq. 2, linear in a
-            zz = c * hs
-            e, p1, p2, p3 = _phi123(zz)
-            e2, q1, _, _ = _phi123(0.5 * zz)
-            etd[1, i] = e
-            etd[2, i] = e2
-            etd[3, i] = 0.5 * hs * q1
-            etd[4, i] = hs * (p1 - 3.0 * p2 + 4.0 * p3)
-            etd[5, i] = hs * (p2 - 2.0 * p3)
-            etd[6, i] = hs * (4.0 * p3 - p2)
-        etd[0, i] = c
-        f0[i] -= c * y[i]  # N(y_n)
-        etd[7, i] = etd[2, i] * y[i] + etd[3, i] * f0[i]  # y_a
-    _rhs(etd[7], f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-    for i in range(n):
-        f1[i] -= etd[0, i] * etd[7, i]  # N(y_a)
-        yb[i] = etd[2, i] * y[i] + etd[3, i] * f1[i]
-    _rhs(yb, k3, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-    for i in range(n):
-        k3[i] -= etd[0, i] * yb[i]  # N(y_b)
-        yc[i] = etd[2, i] * etd[7, i] + etd[3, i] * (2.0 * k3[i] - f0[i])
-    _rhs(yc, k4, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-    for i in range(n):
-        k4[i] -= etd[0, i] * yc[i]  # N(y_c)
-        y[i] = (etd[1, i] * y[i] + etd[4, i] * f0[i] + 2.0 * etd[5, i] * (f1[i] + k3[i])
-                + etd[6, i] * k4[i])
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
-                     tau_mus, mm, vec, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt,
-                     com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx):
-    """The step loop of :func:`_integrate` on preallocated state, stage and work arrays (updated in place).
+def _integrate_steps(y, stages, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv, exc,
+                     edges, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia, sc, hcodes,
+                     coefs, mp, cp, gidx, tab, tgrid):
+    """The RK4 step loop of :func:`_integrate` on preallocated state, stage and work arrays (updated in place).
 
     Compiled without numba's reference-counting runtime: nothing here allocates, so the array views and the
-    array arguments of the right-hand side calls cost no atomic reference count updates.
+    array arguments of the right-hand side calls cost no atomic reference count updates. The three later
+    stages share one call site of the right-hand side (one inlined copy to compile, not three).
     """
     n = y.shape[0]
-    gamma = 1.0 + 1.0 / math.sqrt(2.0)
     n_max = hist.shape[0]
     t = 0.0
     row = 0
     status = STATUS_OK
-    clamp[0] = -np.inf
-    clamp[1] = np.inf
     n_edges = edges.shape[0]
-    two_pi = 2.0 * math.pi
-    tol = 1e-7
+    # runtime booleans, not literals: a literal True/False argument makes numba compile (and cache) a separate
+    # specialisation of _rhs, about 3 s each from an empty cache; this way the step loop reuses the one that
+    # initial_state compiled
+    yes = n_max > 0
+    no = not yes
+    f0 = stages[0]
+    ytmp = stages[4]
     while True:
-        hs = h
-        if n_edges > 0:
-            base = two_pi * math.floor(y[0] / two_pi)
-            tm = y[0] - base
-            j = 0
-            while j < n_edges and edges[j] <= tm + tol:
-                j += 1
-            e_next = edges[j] if j < n_edges else edges[0] + two_pi
-            e_prev = edges[j - 1] if j > 0 else edges[n_edges - 1] - two_pi
-            clamp[0] = base + e_prev
-            clamp[1] = base + e_next
-        res = _rhs(y, f0, method != 1, True, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp,
-                   gidx,
-                   z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-        if not res < 1e-9 or not math.isfinite(vec[1, 0] + vec[1, 1] + vec[1, 2]):
-            status = STATUS_FAILED
-            break
-        if abs(y[3]) > MAX_CRANK_SPEED_RAD_S or abs(y[4]) > MAX_PEDAL_SPEED_RAD_S or abs(y[5]) > MAX_PEDAL_SPEED_RAD_S:
-            status = STATUS_FAILED  # numerical blow-up: no rider pedals like this
-            break
-        if abs(z[0, 2]) > MAX_ANKLE_ANGLE_RAD or abs(z[1, 2]) > MAX_ANKLE_ANGLE_RAD:
-            status = STATUS_FAILED  # the foot turned over the pedal
+        _block_window(y[0], edges, clamp)
+        res = _rhs(y, f0, no, yes, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp,
+                   gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+        status = _state_status(res, y, z, vec)
+        if status != STATUS_OK:
             break
         if y[0] >= rec_from or y[0] >= theta_end:
+            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c)
             _record(hist[row], t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_c, mus, tau, tau_mus,
                     vec, res)
             row += 1
@@ -600,52 +613,20 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, j
         if t >= t_max or row >= n_max:
             status = STATUS_STALLED
             break
-        if n_edges > 0:
-            # end the step on the next edge if it comes within the step
-            dth = clamp[1] - y[0]
-            om = y[3]
-            al = vec[1, 0]
-            if om > 0.0 and om * h + 0.5 * al * h * h > dth:
-                disc = om * om + 2.0 * al * dth
-                hs = 2.0 * dth / (om + math.sqrt(disc)) if disc > 0.0 else dth / om
-                if hs > h:
-                    hs = h
-                if hs < 1e-9:
-                    hs = 1e-9
-        if method == 0:
-            # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -k (NH98 eq. 2)
-            for i in range(6, 6 + N_MUS):
-                w[i] = 1.0 / (1.0 - gamma * hs * mus[5, i - 6])
-            for i in range(N_MUS):
-                k_a = activation_decay_rate(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])  # -d(da/dt)/da
-                w[6 + N_MUS + i] = 1.0 / (1.0 + gamma * hs * k_a)
+        hs = _edge_step(h, y[0], y[3], vec[1, 0], clamp, n_edges)
+        # classical RK4: stage s (1..3) evaluates at y + c_s hs k_s-1, c = (1/2, 1/2, 1)
+        for s in range(1, 4):
+            c = hs if s == 3 else 0.5 * hs
+            prev = stages[s - 1]
             for i in range(n):
-                k1[i] = w[i] * f0[i]
-                ytmp[i] = y[i] + hs * k1[i]
-            _rhs(ytmp, f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                 z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-            for i in range(n):
-                k2 = w[i] * (f1[i] - 2.0 * k1[i])
-                y[i] += hs * (1.5 * k1[i] + 0.5 * k2)
-        elif method == 2:
-            _etdrk4_step(y, f0, f1, k1, k3, k4, ytmp, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc,
-                         hcodes, coefs, mp, cp, gidx, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm,
-                         vec)
-        else:
-            for i in range(n):
-                ytmp[i] = y[i] + 0.5 * hs * f0[i]
-            _rhs(ytmp, f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                 z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-            for i in range(n):
-                ytmp[i] = y[i] + 0.5 * hs * f1[i]
-            _rhs(ytmp, k3, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                 z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-            for i in range(n):
-                ytmp[i] = y[i] + hs * k3[i]
-            _rhs(ytmp, k4, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                 z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec)
-            for i in range(n):
-                y[i] += hs / 6.0 * (f0[i] + 2.0 * f1[i] + 2.0 * k3[i] + k4[i])
+                ytmp[i] = y[i] + c * prev[i]
+            _rhs(ytmp, stages[s], no, no, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs,
+                 mp, cp, gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+        k2 = stages[1]
+        k3 = stages[2]
+        k4 = stages[3]
+        for i in range(n):
+            y[i] += hs / 6.0 * (f0[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         project_onto_hard_stop(N_MUS, y, 6, mp, cp)
         t += hs
     return row, status
@@ -826,7 +807,8 @@ class BatchResult:
 # entry points
 # ----------------------------------------------------------------------------------------------------------
 
-_METHOD_CODES = {"ros2": 0, "rk4": 1, "etdrk4": 2}
+FIXED_STEP_METHODS = ("rk4", "ros2", "etdrk4")
+"""Fixed-step integrators; all but rk4 are experimental (:mod:`cyclecli.model.experimental`)."""
 
 
 def _method_name(model, integrator):
@@ -835,6 +817,22 @@ def _method_name(model, integrator):
     if name not in ("ros2", "rk4", "etdrk4", "radau"):
         raise ValueError(f"unknown integrator {name!r}; expected etdrk4, rk4, ros2 or radau")
     return name
+
+
+def _fixed_step(name):
+    """``f(y0, exc, edges, h, theta_end, t_max, hist, full, rec_from, *cm.args()) -> (rows, status)`` of a
+    fixed-step method; the experimental ones are imported (and compiled) only here, when selected.
+    """
+    if name == "rk4":
+        return _integrate
+    from cyclecli.model import experimental
+
+    code = experimental.METHOD_CODES[name]
+
+    def run(y0, exc, edges, h, *rest):
+        return experimental.integrate(y0, exc, edges, code, h, *rest)
+
+    return run
 
 
 def _run(cm, y0, pattern, *, revolutions, integrator, step_s, full, rtol=None, atol=None):
@@ -852,8 +850,8 @@ def _run(cm, y0, pattern, *, revolutions, integrator, step_s, full, rtol=None, a
                           rtol=it.radau_rtol if rtol is None else rtol, atol=it.radau_atol if atol is None else atol)
     n_max = int(t_max / h) + 3
     hist = np.empty((n_max, ncol))
-    n, status = _integrate(y0, exc, _edges(pattern, cm), _METHOD_CODES[integrator], h, theta_end, t_max, hist, full,
-                           -np.inf, *cm.args())
+    n, status = _fixed_step(integrator)(y0, exc, _edges(pattern, cm), h, theta_end, t_max, hist, full, -np.inf,
+                                        *cm.args())
     return hist[:n], status
 
 
@@ -865,7 +863,7 @@ def _run_radau(cm, y0, exc, *, theta_end, t_max, full, ncol, rtol, atol):
         theta = y0[0] + (0.0 if leg == 0 else math.pi)
         work[0][leg, 0], work[0][leg, 1] = initial_guess(theta, y0[2 if leg == 0 else 1], cm.geo, cm.tx_table,
                                                          cm.ty_table)
-    args = cm.args()
+    args = cm.args(exact=True)  # the reference integrator uses the exact geometry, never the table
     failed = [False]
 
     def f(t, y):
@@ -931,7 +929,7 @@ assert len(TRACKED_KEYS) == len(TRACKED_QUANTITIES)
 
 
 def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, step_s=None, initial=None,
-             compiled=None, rtol=None, atol=None) -> SimulationResult:
+             compiled=None, rtol=None, atol=None, geometry=Geometry.TABULATED) -> SimulationResult:
     """Simulate the model driven by a block excitation pattern for a number of crank revolutions.
 
     Parameters
@@ -953,6 +951,9 @@ def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, s
         Reuse packed arrays (e.g. muscles off).
     rtol, atol : float, optional
         Radau tolerances (default: the model file's).
+    geometry : Geometry
+        Tabulated (default) or exact leg geometry in the fixed-step integrators (ignored with ``compiled``;
+        Radau always uses the exact geometry).
 
     Returns
     -------
@@ -961,7 +962,7 @@ def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, s
     t0 = time.perf_counter()
     if not isinstance(pattern, ExcitationPattern):
         pattern = ExcitationPattern.from_vector(np.asarray(pattern, dtype=float))
-    cm = compiled if compiled is not None else compile_model(model)
+    cm = compiled if compiled is not None else compile_model(model, geometry=geometry)
     name = _method_name(model, integrator)
     y0 = initial_state(model, pattern, compiled=cm) if initial is None else np.asarray(initial, dtype=float)
     hist, status = _run(cm, y0, pattern, revolutions=revolutions, integrator=name, step_s=step_s, full=True,
@@ -1059,25 +1060,19 @@ def _last_revolution(cm, hist, theta_start, *, n_grid):
     return last
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _batch_kernel(y0s, excs, edges, n_edges, method, h, theta_ends, t_max, n_max, n_grid, theta_starts, cols, out,
-                  status, ok,
-                  geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx):
-    m = y0s.shape[0]
-    for i in numba.prange(m):
-        hist = np.empty((n_max, NREC_CORE))
-        # only the last revolution is resampled: record from just before its start
-        n, st = _integrate(y0s[i], excs[i], edges[i, :n_edges[i]], method, h, theta_ends[i], t_max, hist, False,
-                           theta_starts[i] - 0.05, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx)
-        status[i] = st
-        if st == STATUS_OK:
-            ok[i] = _resample_last_revolution(hist, n, theta_starts[i], n_grid, cols, out[i])
-        else:
-            ok[i] = False
+def _batch_one(integrate, i, y0s, excs, edges, n_edges, h, theta_ends, t_max, n_max, n_grid, theta_starts, cols,
+               out, status, ok, args):
+    """Integrate candidate ``i`` of a batch and resample its last revolution into ``out[i]`` (releases the GIL)."""
+    hist = np.empty((n_max, NREC_CORE))
+    # only the last revolution is resampled: record from just before its start
+    n, st = integrate(y0s[i], excs[i], np.ascontiguousarray(edges[i, :n_edges[i]]), h, theta_ends[i], t_max, hist,
+                      False, theta_starts[i] - 0.05, *args)
+    status[i] = st
+    ok[i] = st == STATUS_OK and _resample_last_revolution(hist, n, theta_starts[i], n_grid, cols, out[i])
 
 
 def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, step_s=None,
-                   compiled=None) -> BatchResult:
+                   compiled=None, geometry=Geometry.TABULATED) -> BatchResult:
     """Simulate many excitation parameter vectors at once (the optimiser's entry point), in parallel.
 
     Parameters
@@ -1090,6 +1085,9 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     integrator : {"ros2", "rk4"}, optional
         Fixed-step method (default: the model file's; "radau" is not available in batch).
     step_s : float, optional
+    compiled : CompiledModel, optional
+    geometry : Geometry
+        As :func:`simulate`.
 
     Returns
     -------
@@ -1099,13 +1097,15 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
 
     Notes
     -----
-    The integrations run in a numba ``prange`` over candidates (threads, no GIL); the inverse dynamics of each
+    The integrations run on ``numba.get_num_threads()`` Python threads (the compiled integration releases the
+    GIL; a numba ``prange`` kernel would compile the whole integrator a second time, about 25 s from an empty
+    cache, and would hold off signals until the batch ends); the inverse dynamics of each
     candidate's last revolution (100 samples) is vectorised numpy afterwards.
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     if X.ndim != 2 or X.shape[1] != 27:
         raise ValueError(f"X must have shape (m, 27), got {X.shape}")
-    cm = compiled if compiled is not None else compile_model(model)
+    cm = compiled if compiled is not None else compile_model(model, geometry=geometry)
     name = _method_name(model, integrator)
     if name == "radau":
         if integrator is not None:
@@ -1130,8 +1130,19 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     out = np.full((m, NREC_CORE, n_grid), np.nan)
     status = np.zeros(m, dtype=np.int64)
     ok = np.zeros(m, dtype=np.bool_)
-    _batch_kernel(y0s, excs, edges, n_edges, _METHOD_CODES[name], h, theta_ends, t_max, n_max, n_grid, theta_starts,
-                  cols, out, status, ok, *cm.args())
+    integrate = _fixed_step(name)
+    args = cm.args()
+    n_threads = min(m, numba.get_num_threads())
+    job = functools.partial(_batch_one, integrate, y0s=y0s, excs=excs, edges=edges, n_edges=n_edges, h=h,
+                            theta_ends=theta_ends, t_max=t_max, n_max=n_max, n_grid=n_grid, theta_starts=theta_starts,
+                            cols=cols, out=out, status=status, ok=ok, args=args)
+    if n_threads <= 1:
+        for i in range(m):
+            job(i)
+    else:  # the compiled integration releases the GIL: plain threads run the candidates in parallel
+        with concurrent.futures.ThreadPoolExecutor(max_workers=n_threads) as pool:
+            for f in [pool.submit(job, i) for i in range(m)]:
+                f.result()
     tracked = np.full((m, len(TRACKED_QUANTITIES), n_grid), np.nan)
     cadence = np.full(m, np.nan)
     d_kin = np.full(m, np.nan)

@@ -1,0 +1,216 @@
+r"""Experimental fixed-step integrators of the forward simulation: ROS2 and ETDRK4 (compiled only when selected).
+
+Neither is the default nor recommended (accuracy table in ``docs/model.md``); they live here so that the default
+RK4 path (:func:`cyclecli.model.simulate._integrate`) does not compile them: numba compiles a function and
+everything it calls on first use, and this module is imported only when ``--integrator ros2`` or ``etdrk4`` is
+selected.
+
+* ``ros2``: the two-stage linearly implicit Rosenbrock W-method ROS2 (Verwer et al. 1999; order 2 for any
+  Jacobian approximation, L-stable for the exact one) with the Jacobian approximated by its diagonal for the fibre
+  lengths and activations (``d l_M'/d l_M`` from the muscle kernel; ``-(c1 u + c2)`` or ``-c2`` for activation,
+  NH98 eq. 2) and zero for the mechanical states (explicit trapezoidal rule for them). Stable at large steps but
+  inaccurate: 5 % error at 1 ms.
+* ``etdrk4``: exponential time differencing RK4 (Cox & Matthews 2002) with the diagonal fibre stiffness and
+  activation rates as the linear part (exactly RK4 for the mechanics). No better than RK4 at 1 ms, worse at 2 ms.
+
+References
+----------
+Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
+Kassam A-K, Trefethen LN (2005) Fourth-order time-stepping for stiff PDEs. SIAM J Sci Comput 26:1214-1233.
+Verwer JG, Spee EJ, Blom JG, Hundsdorfer W (1999) A second-order Rosenbrock method applied to photochemical
+dispersion problems. SIAM J Sci Comput 20:1456-1480.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from cyclecli.model.activation import activation_decay_rate
+from cyclecli.model.muscle import _INV_FACTORIAL, project_onto_hard_stop
+from cyclecli.model.simulate import (
+    N_MUS,
+    STATUS_OK,
+    STATUS_STALLED,
+    _block_window,
+    _edge_step,
+    _initial_guesses,
+    _kinematics_for_record,
+    _new_work,
+    _record,
+    _rhs,
+    _state_status,
+)
+
+METHOD_CODES = {"ros2": 0, "etdrk4": 2}
+"""Codes of the experimental methods (the ``method`` argument of :func:`integrate`)."""
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia,
+              sc, hcodes, coefs, mp, cp, gidx, tab, tgrid):
+    """:func:`cyclecli.model.simulate._integrate` with ``method`` 0 (ROS2) or 2 (ETDRK4) instead of RK4.
+
+    Returns
+    -------
+    (n_rows, status) : ints
+    """
+    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = _new_work()
+    _initial_guesses(y0, geo, txt, tyt, z)
+    n = y0.shape[0]
+    y = y0.copy()
+    f0 = np.empty(n)
+    f1 = np.empty(n)
+    k1 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    ytmp = np.empty(n)
+    w = np.ones(n)
+    etd = np.empty((8, n))
+    clamp = np.empty(2)
+    return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma,
+                            tau, tau_mus, mm, vec, tv, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
+                            geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _phi123(z):
+    """``(exp(z), phi1(z), phi2(z), phi3(z))`` with ``phi_k(z) = sum_j z^j / (j + k)!`` (accurate for all z).
+
+    ``|z| < 1``: Horner series of phi3 to 17 terms (truncation < 1e-17 relative), then the recurrence
+    ``phi_{k-1} = z phi_k + 1/(k-1)!``; otherwise the closed forms ``phi1 = (e^z - 1)/z`` and so on, which lose at
+    most a few ulps for ``|z| >= 1``.
+    """
+    if abs(z) < 1.0:
+        p3 = _INV_FACTORIAL[19]
+        for j in range(18, 2, -1):
+            p3 = p3 * z + _INV_FACTORIAL[j]
+        p2 = z * p3 + 0.5
+        p1 = z * p2 + 1.0
+        return z * p1 + 1.0, p1, p2, p3
+    e = math.exp(z)
+    p1 = (e - 1.0) / z
+    p2 = (p1 - 1.0) / z
+    return e, p1, p2, (p2 - 0.5) / z
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc, hcodes,
+                 coefs, mp, cp, gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec,
+                 tv):
+    """One exponential time-differencing RK4 step (Cox & Matthews 2002) with a diagonal linear part.
+
+    ``y' = c * y + N(y)`` per state, with ``c`` frozen over the step: 0 for the six mechanical states (the step
+    is then exactly classical RK4 for them), ``dv_M/dl_M`` of each fibre from the stiff kernel evaluated in
+    ``f0`` (``mus[5]``), and ``-k`` for each activation (NH98 eq. 2: ``k = c1 u + c2`` when ``u >= a`` at the step
+    start, ``c2`` otherwise; exact, since u is constant within a step and a does not cross u). The
+    stiff fibre and activation decays are integrated by their exponentials, so the step is not limited by the
+    fastest fibre (RK4 needs ``|h c| < 2.78``). ``f0`` holds ``f(y)`` on entry; ``yb``, ``k3``, ``k4``, ``yc``
+    and ``f1`` are work arrays; ``etd`` rows: c, e^(hc), e^(hc/2), Q, F1, F2, F3, y_a.
+
+    References
+    ----------
+    Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
+    Kassam A-K, Trefethen LN (2005) Fourth-order time-stepping for stiff PDEs. SIAM J Sci Comput 26:1214-1233.
+    """
+    n = y.shape[0]
+    h6 = hs / 6.0
+    for i in range(n):
+        if i < 6:
+            c = 0.0
+            etd[1, i] = 1.0
+            etd[2, i] = 1.0
+            etd[3, i] = 0.5 * hs
+            etd[4, i] = h6
+            etd[5, i] = h6
+            etd[6, i] = h6
+        else:
+            if i < 6 + N_MUS:
+                c = mus[5, i - 6]
+            else:
+                m = i - 6 - N_MUS
+                c = -activation_decay_rate(mus[4, m], y[i], sc[10], sc[11])  # NH98 eq. 2, linear in a
+            zz = c * hs
+            e, p1, p2, p3 = _phi123(zz)
+            e2, q1, _, _ = _phi123(0.5 * zz)
+            etd[1, i] = e
+            etd[2, i] = e2
+            etd[3, i] = 0.5 * hs * q1
+            etd[4, i] = hs * (p1 - 3.0 * p2 + 4.0 * p3)
+            etd[5, i] = hs * (p2 - 2.0 * p3)
+            etd[6, i] = hs * (4.0 * p3 - p2)
+        etd[0, i] = c
+        f0[i] -= c * y[i]  # N(y_n)
+        etd[7, i] = etd[2, i] * y[i] + etd[3, i] * f0[i]  # y_a
+    _rhs(etd[7], f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    for i in range(n):
+        f1[i] -= etd[0, i] * etd[7, i]  # N(y_a)
+        yb[i] = etd[2, i] * y[i] + etd[3, i] * f1[i]
+    _rhs(yb, k3, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    for i in range(n):
+        k3[i] -= etd[0, i] * yb[i]  # N(y_b)
+        yc[i] = etd[2, i] * etd[7, i] + etd[3, i] * (2.0 * k3[i] - f0[i])
+    _rhs(yc, k4, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    for i in range(n):
+        k4[i] -= etd[0, i] * yc[i]  # N(y_c)
+        y[i] = (etd[1, i] * y[i] + etd[4, i] * f0[i] + 2.0 * etd[5, i] * (f1[i] + k3[i])
+                + etd[6, i] * k4[i])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
+                     tau_mus, mm, vec, tv, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt,
+                     com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid):
+    """The step loop of :func:`integrate` (no allocation; same edge handling, checks and records as RK4's)."""
+    n = y.shape[0]
+    gamma = 1.0 + 1.0 / math.sqrt(2.0)
+    n_max = hist.shape[0]
+    t = 0.0
+    row = 0
+    status = STATUS_OK
+    n_edges = edges.shape[0]
+    while True:
+        _block_window(y[0], edges, clamp)
+        res = _rhs(y, f0, True, True, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+                   tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+        status = _state_status(res, y, z, vec)
+        if status != STATUS_OK:
+            break
+        if y[0] >= rec_from or y[0] >= theta_end:
+            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c)
+            _record(hist[row], t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_c, mus, tau, tau_mus,
+                    vec, res)
+            row += 1
+        if y[0] >= theta_end:
+            break
+        if t >= t_max or row >= n_max:
+            status = STATUS_STALLED
+            break
+        hs = _edge_step(h, y[0], y[3], vec[1, 0], clamp, n_edges)
+        if method == 0:
+            # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -k (NH98 eq. 2)
+            for i in range(6, 6 + N_MUS):
+                w[i] = 1.0 / (1.0 - gamma * hs * mus[5, i - 6])
+            for i in range(N_MUS):
+                k_a = activation_decay_rate(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])  # -d(da/dt)/da
+                w[6 + N_MUS + i] = 1.0 / (1.0 + gamma * hs * k_a)
+            for i in range(n):
+                k1[i] = w[i] * f0[i]
+                ytmp[i] = y[i] + hs * k1[i]
+            _rhs(ytmp, f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
+                 tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+            for i in range(n):
+                k2 = w[i] * (f1[i] - 2.0 * k1[i])
+                y[i] += hs * (1.5 * k1[i] + 0.5 * k2)
+        else:
+            _etdrk4_step(y, f0, f1, k1, k3, k4, ytmp, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc,
+                         hcodes, coefs, mp, cp, gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
+                         tau_mus, mm, vec, tv)
+        project_onto_hard_stop(N_MUS, y, 6, mp, cp)
+        t += hs
+    return row, status
