@@ -30,6 +30,7 @@ COMMANDS = {
     "run": ("cyclecli.cli.run", "Run a whole pipeline from a TOML file."),
     "export-opensim": ("cyclecli.cli.export_opensim", "The model and a result as OpenSim .osim/.sto/.mot files."),
     "quickstart": ("cyclecli.cli.quickstart", "Copy the sample data and quickstart pipeline to a folder, run it."),
+    "warmup": ("cyclecli.cli.warmup", "Compile the model into numba's cache ahead of the first run."),
 }
 
 

@@ -48,7 +48,6 @@ METHOD_CODES = {"ros2": 0, "etdrk4": 2}
 """Codes of the experimental methods (the ``method`` argument of :func:`integrate`)."""
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia,
               sc, hcodes, coefs, mp, cp, gidx, tab, tgrid):
     """:func:`cyclecli.model.simulate._integrate` with ``method`` 0 (ROS2) or 2 (ETDRK4) instead of RK4.
@@ -60,7 +59,7 @@ def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
     z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = _new_work()
     _initial_guesses(y0, geo, txt, tyt, z)
     n = y0.shape[0]
-    y = y0.copy()
+    y = np.array(y0, dtype=np.float64)
     f0 = np.empty(n)
     f1 = np.empty(n)
     k1 = np.empty(n)

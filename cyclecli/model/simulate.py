@@ -77,7 +77,7 @@ from cyclecli.model.tabulation import (
     NV,
     Geometry,
     build_leg_table,
-    interpolate_leg,
+    interpolate_legs,
     tabulated_kinematics,
     tabulated_mass_and_bias,
 )
@@ -290,9 +290,12 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
 # compiled hot path
 # ----------------------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, nogil=True)
 def _new_work():
-    """Work arrays of one simulation (allocated once per simulation, reused by every right-hand side call)."""
+    """Work arrays of one simulation (allocated once per simulation, reused by every right-hand side call).
+
+    Plain numpy, not compiled: allocation in a compiled function costs compile time (one specialisation of
+    ``np.zeros`` per array rank) and nothing at run time.
+    """
     z = np.zeros((2, 3))
     zd = np.zeros((2, 3))
     zdd_c = np.zeros((2, 3))
@@ -327,8 +330,7 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
     Returns the largest loop residual (m); NaN or > 1e-9 means the configuration is not reachable.
     """
     qd = y[3:6]
-    tabbed = (tgrid.shape[0] > 0 and interpolate_leg(tab, tgrid, y[0], y[2], tv, 0)
-              and interpolate_leg(tab, tgrid, y[0] + math.pi, y[1], tv, 1))
+    tabbed = tgrid.shape[0] > 0 and interpolate_legs(tab, tgrid, y[0], y[2], y[1], tv)
     if tabbed:
         res = 0.0
         tabulated_kinematics(tv, y[3], y[4], y[5], z, zd, jz)
@@ -476,7 +478,6 @@ def _record(row, t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_
             row[o + 6 * N_MUS + i] = mus[1, i]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _integrate(y0, exc, edges, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia, sc,
                hcodes, coefs, mp, cp, gidx, tab, tgrid):
     """Fixed-step RK4 integration from ``y0`` until the crank angle reaches ``theta_end``.
@@ -500,12 +501,13 @@ def _integrate(y0, exc, edges, h, theta_end, t_max, hist, full, rec_from, geo, t
     Notes
     -----
     The experimental integrators (ROS2, ETDRK4) live in :mod:`cyclecli.model.experimental` and are compiled
-    only when selected, so the default path compiles one step loop with two right-hand side call sites.
+    only when selected, so the default path compiles one step loop with two right-hand side call sites. This
+    function allocates (numpy) and calls the compiled step loop, which releases the GIL.
     """
     z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = _new_work()
     _initial_guesses(y0, geo, txt, tyt, z)
     n = y0.shape[0]
-    y = y0.copy()
+    y = np.array(y0, dtype=np.float64)
     stages = np.empty((5, n))  # rows: k1 .. k4, stage state
     clamp = np.empty(2)
     return _integrate_steps(y, stages, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec,
@@ -960,6 +962,7 @@ def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, s
     SimulationResult
     """
     t0 = time.perf_counter()
+    _note_first_compile()
     if not isinstance(pattern, ExcitationPattern):
         pattern = ExcitationPattern.from_vector(np.asarray(pattern, dtype=float))
     cm = compiled if compiled is not None else compile_model(model, geometry=geometry)
@@ -989,6 +992,43 @@ def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, s
     return SimulationResult(time_s=hist[:, 0].copy(), state=state, history=history, last_revolution=last,
                             cadence_rpm_per_revolution=cad, mean_power_W_per_revolution=powr,
                             status=STATUS_NAMES[status], wall_time_s=time.perf_counter() - t0)
+
+
+def hot_path_cached():
+    """Whether numba's on-disk cache holds the compiled step loop (True / False; None if it cannot tell).
+
+    Reads the index file of the cache of :func:`_integrate_steps` (numba's private ``_cache`` API, guarded): an
+    empty or stale index means the first simulation compiles the model.
+    """
+    try:
+        return bool(_integrate_steps._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba internals may change; then we simply do not know
+        return None
+
+
+def warm_up(model, /) -> float:
+    """Compile (or load from numba's cache) everything a default ``simulate`` and ``simulate_batch`` run uses.
+
+    Parameters
+    ----------
+    model : BicycleRiderModel
+
+    Returns
+    -------
+    float
+        Wall time (s).
+    """
+    t0 = time.perf_counter()
+    pattern = ExcitationPattern.silent()
+    simulate(model, pattern, revolutions=1)
+    simulate_batch(model, pattern.to_vector()[None, :], revolutions=1)
+    return time.perf_counter() - t0
+
+
+def _note_first_compile():
+    if hot_path_cached() is False:
+        logger.warning("compiling the model (first run only; about 30 s on an idle 2-core machine, "
+                       "`cyclecli warmup` does it ahead)...")
 
 
 def _per_revolution(hist, theta0, revolutions, *, crank_length_m):
@@ -1103,6 +1143,7 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     candidate's last revolution (100 samples) is vectorised numpy afterwards.
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
+    _note_first_compile()
     if X.ndim != 2 or X.shape[1] != 27:
         raise ValueError(f"X must have shape (m, 27), got {X.shape}")
     cm = compiled if compiled is not None else compile_model(model, geometry=geometry)

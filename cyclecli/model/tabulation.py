@@ -131,8 +131,8 @@ def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs,
     acc_c = np.zeros((2, 7, 2))
     tau = np.zeros((2, 3))
     mm = np.zeros((3, 3))
-    bias = np.zeros(3)
-    qd = np.zeros(3)
+    vec = np.zeros((3, 3))
+    y = np.zeros(6)
     lmt = np.zeros((1, N_MUS_LEG))
     ma = np.zeros((2, N_MUS_LEG, 3))
     rates = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
@@ -163,8 +163,10 @@ def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs,
                         acc_c[1, p, c] = 0.0
                         for k in range(3):
                             jac[1, p, c, k] = 0.0
-                mass_and_bias(qd, mass, inertia, zero, 1.0 if r == 0 else zero, tau, jz, zdd_c, jac, acc_c, pos, mm,
-                              bias)
+                # the same argument types as in the right-hand side: one compiled specialisation
+                bias = vec[0]
+                mass_and_bias(y[3:6], mass, inertia, zero, 1.0 if r == 0 else zero, tau, jz, zdd_c, jac, acc_c, pos,
+                              mm, bias)
                 b[r, 0] = bias[0]
                 b[r, 1] = bias[2]
             if not ok:
@@ -185,7 +187,9 @@ def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs,
                 out[i, j, 13 + 3 * c] = b[3, c] - ctt - cpp
                 out[i, j, 14 + 3 * c] = cpp
                 out[i, j, 18 + c] = b[0, c]
-            mtu_length_and_moment_arms_into(hcodes, coefs, scale, z[0, 0], z[0, 1], z[0, 2], lmt, 0, 0, ma, 0)
+            for leg in range(1):  # loop variables, not literals: the right-hand side's specialisation
+                mtu_length_and_moment_arms_into(hcodes, coefs, scale, z[leg, 0], z[leg, 1], z[leg, 2], lmt, 0,
+                                                leg * N_MUS_LEG, ma, leg)
             for m in range(N_MUS_LEG):
                 out[i, j, 20 + m] = lmt[0, m]
                 for k in range(3):
@@ -280,6 +284,19 @@ def interpolate_leg(nodes, grid, theta, phi, out, leg):
             for k in range(nv):
                 out[leg, k] += (w0 * nodes[ii, jj, 0, k] + w1 * nodes[ii, jj, 1, k] + w2 * nodes[ii, jj, 2, k]
                                 + w3 * nodes[ii, jj, 3, k])
+    return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def interpolate_legs(nodes, grid, theta, phi_r, phi_l, out):
+    """:func:`interpolate_leg` of the right leg at ``(theta, phi_r)`` into ``out[0]`` and of the left leg at
+    ``(theta + pi, phi_l)`` into ``out[1]``; False if either is outside the table.
+    """
+    for leg in range(2):  # a loop variable, not a literal leg index: one compiled specialisation
+        th = theta if leg == 0 else theta + math.pi
+        ph = phi_r if leg == 0 else phi_l
+        if not interpolate_leg(nodes, grid, th, ph, out, leg):
+            return False
     return True
 
 
