@@ -29,6 +29,7 @@ from cyclecli.io.excitations import read_excitations
 from cyclecli.model import simulate as S
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.model import load_model
+from cyclecli.model.tabulation import Geometry
 
 EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "cyclecli", "model", "data", "example_excitations.toml")
 TEST_GROUPS = {"PSOAS": (200, 340, 0.3), "GMAX": (340, 130, 0.5), "VAS": (300, 110, 0.5), "HAMS": (10, 240, 0.3),
@@ -60,9 +61,11 @@ def main():
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--methods", default="rk4:0.001,rk4:0.002,etdrk4:0.002,etdrk4:0.0025")
     ap.add_argument("--cache", default="/tmp/cyclecli_radau_refs.npz")
+    ap.add_argument("--geometry", default="tabulated", choices=[g.value for g in Geometry],
+                    help="leg geometry of the fixed-step runs (Radau always uses the exact one)")
     args = ap.parse_args()
     model = load_model()
-    cm = S.compile_model(model)
+    cm = S.compile_model(model, geometry=Geometry(args.geometry))
     pats = patterns(args.random, args.seed)
     cache = dict(np.load(args.cache)) if os.path.exists(args.cache) else {}
     refs = {}
@@ -78,7 +81,7 @@ def main():
             np.savez(args.cache, **cache)
         if key + "_failed" not in cache:
             refs[name] = {k: cache[f"{key}_{k}"] for k in S.TRACKED_KEYS}
-    print(f"{len(refs)} of {len(pats)} patterns complete with Radau (rtol 1e-8)")
+    print(f"{len(refs)} of {len(pats)} patterns complete with Radau (rtol 1e-8); fixed-step geometry {args.geometry}")
     numba.set_num_threads(1)
     for spec in args.methods.split(","):
         method, step = spec.split(":")

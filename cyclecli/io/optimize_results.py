@@ -26,7 +26,7 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     initial = ""                # excitations TOML of the starting point ("" = EMG timing, see below)
     emg_sd_fallback_deg = 20.0  # SD for EMG groups whose timing table gives none
     batch_size = 0              # speculative batch of trial points (0 = number of workers)
-    backend = "threads"         # "threads" (numba prange of simulate_batch) or "processes"
+    backend = "threads"         # "threads" (simulate_batch on N threads) or "processes"
     [anneal]                    # AnnealSettings: t0, rt, ns, nt, c, eps, neps, maxevl, step0_angle_deg,
                                 # step0_magnitude
     [bike_fit]                  # where the model sits on the bicycle (docs/model.md)

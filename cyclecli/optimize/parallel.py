@@ -3,7 +3,7 @@
 The annealer asks for a batch of trial points at a time (speculative evaluation, see
 :mod:`cyclecli.optimize.anneal`). :class:`ParallelBatchEvaluator` either hands the whole batch to the batch
 simulation in this process with numba's thread pool limited to ``workers`` (``backend="threads"``, the default:
-``cyclecli.model.simulate_batch`` integrates candidates in a numba ``prange``), or splits it into contiguous chunks
+``cyclecli.model.simulate_batch`` integrates candidates on that many threads), or splits it into contiguous chunks
 over ``workers`` spawned processes (``backend="processes"``) and concatenates the results in the original order.
 Every candidate is simulated independently from the same fixed initial state, so the values do not depend on
 the worker count, the backend or the chunking, and the run stays reproducible for a seed.
@@ -193,7 +193,7 @@ class ParallelBatchEvaluator:
         Parallel workers.
     backend : {"threads", "processes"}
         ``"threads"``: the whole batch goes to ``func`` in this process with numba's thread pool limited to
-        ``workers`` (``cyclecli.model.simulate_batch`` integrates the candidates in a numba ``prange``): no
+        ``workers`` (``cyclecli.model.simulate_batch`` integrates the candidates on that many threads): no
         start-up or transfer cost. ``"processes"``: contiguous chunks go to ``workers`` spawned processes (each
         with one numba thread); for functions that do not parallelise themselves.
     start_method : str
