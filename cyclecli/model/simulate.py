@@ -271,9 +271,13 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     coefficients = np.ascontiguousarray(coefficients)
     nodes, grid = _NO_TABLE, _NO_GRID
     if geometry is Geometry.TABULATED:
-        table = build_leg_table((model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local, model.mass_kg,
-                                 model.inertia_kgm2, sc, hcodes, coefficients), grid=table_grid)
-        nodes, grid = table.nodes, table.grid
+        try:
+            table = build_leg_table((model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local,
+                                     model.mass_kg, model.inertia_kgm2, sc, hcodes, coefficients), grid=table_grid)
+            nodes, grid = table.nodes, table.grid
+        except ValueError as exc:  # a rider whose leg cannot reach over the table's range: exact geometry
+            logger.warning("leg geometry not tabulated (%s); using the exact routines", exc)
+            geometry = Geometry.EXACT
     cm = CompiledModel(geo=model.geo, tx_table=model.knee.tx_table, ty_table=model.knee.ty_table,
                        com_local=model.com_local, mass=model.mass_kg, inertia=model.inertia_kgm2, sc=sc,
                        exponents=np.ascontiguousarray(exponents), coefficients=coefficients, horner_codes=hcodes,
