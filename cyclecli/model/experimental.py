@@ -181,7 +181,8 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, j
         if status != STATUS_OK:
             break
         if y[0] >= rec_from or y[0] >= theta_end:
-            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c)
+            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, sc, z, zd, zdd_c, jz, pos, jac, acc_c, tau,
+                                         tau_mus)
             _record(hist[row], t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_c, mus, tau, tau_mus,
                     vec, res)
             row += 1

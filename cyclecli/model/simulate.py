@@ -318,6 +318,28 @@ def _new_work():
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _passive_torques_into(sc, z, zd, tau):
+    """Joint damping, optional linear springs and the passive joint stops of both legs into ``tau`` (N m)."""
+    for leg in range(2):
+        tau[leg, 0] = -sc[2] * zd[leg, 0]
+        tau[leg, 1] = -sc[3] * zd[leg, 1]
+        tau[leg, 2] = -sc[4] * zd[leg, 2]
+        for j in range(3):
+            tau[leg, j] -= sc[15 + j] * (z[leg, j] - sc[18 + j])
+        # passive knee-extension stop (ligaments, posterior capsule): one-sided quadratic spring
+        d = sc[21] - z[leg, 1]
+        if d > 0.0:
+            tau[leg, 1] += sc[22] * d * d
+        # passive ankle stops at the ends of the range of motion
+        d = sc[23] - z[leg, 2]
+        if d > 0.0:
+            tau[leg, 2] += sc[25] * d * d
+        d = z[leg, 2] - sc[24]
+        if d > 0.0:
+            tau[leg, 2] -= sc[25] * d * d
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
          tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv):
     """dy/dt of the 66-state model; with ``stiff`` also the diagonal fibre Jacobian in ``mus[5]``.
@@ -344,22 +366,7 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
     for leg in range(2):
         for j in range(3):
             tau_mus[leg, j] = 0.0
-        tau[leg, 0] = -sc[2] * zd[leg, 0]
-        tau[leg, 1] = -sc[3] * zd[leg, 1]
-        tau[leg, 2] = -sc[4] * zd[leg, 2]
-        for j in range(3):
-            tau[leg, j] -= sc[15 + j] * (z[leg, j] - sc[18 + j])
-        # passive knee-extension stop (ligaments, posterior capsule): one-sided quadratic spring
-        d = sc[21] - z[leg, 1]
-        if d > 0.0:
-            tau[leg, 1] += sc[22] * d * d
-        # passive ankle stops at the ends of the range of motion
-        d = sc[23] - z[leg, 2]
-        if d > 0.0:
-            tau[leg, 2] += sc[25] * d * d
-        d = z[leg, 2] - sc[24]
-        if d > 0.0:
-            tau[leg, 2] -= sc[25] * d * d
+    _passive_torques_into(sc, z, zd, tau)
     if sc[12] > 0.5:
         # no array views below (each costs an atomic reference count increment and decrement)
         for leg in range(2):
@@ -424,14 +431,21 @@ def _rhs(y, dy, stiff, fresh_u, exc, clamp, geo, txt, tyt, com, mass, inertia, s
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c):
+def _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, sc, z, zd, zdd_c, jz, pos, jac, acc_c, tau, tau_mus):
     """Exact kinematics at ``y`` for :func:`_record` after a tabulated right-hand side (which leaves the point
-    kinematics unfilled); warm-started from the interpolated joint angles. Returns the loop residual.
+    kinematics unfilled), warm-started from the interpolated joint angles, and the passive joint torques at the
+    exact joint angles and rates (so the record is consistent: recorded angles, passive torques and pedal forces
+    from one geometry; the muscle torques keep the interpolated moment arms). Returns the loop residual.
     """
     if tgrid.shape[0] == 0:
         return res
-    return legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
-                             acc_c)
+    res = legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
+                            acc_c)
+    _passive_torques_into(sc, z, zd, tau)
+    for leg in range(2):
+        for j in range(3):
+            tau[leg, j] += tau_mus[leg, j]
+    return res
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -610,7 +624,8 @@ def _integrate_steps(y, stages, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, m
         if status != STATUS_OK:
             break
         if y[0] >= rec_from or y[0] >= theta_end:
-            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c)
+            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, sc, z, zd, zdd_c, jz, pos, jac, acc_c, tau,
+                                         tau_mus)
             _record(hist[row], t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_c, mus, tau, tau_mus,
                     vec, res)
             row += 1
