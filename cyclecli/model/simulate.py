@@ -1200,9 +1200,12 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
         for i in range(m):
             job(i)
     else:  # the compiled integration releases the GIL: plain threads run the candidates in parallel
-        with concurrent.futures.ThreadPoolExecutor(max_workers=n_threads) as pool:
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=n_threads)
+        try:
             for f in [pool.submit(job, i) for i in range(m)]:
                 f.result()
+        finally:  # on an interrupt, neither wait for the running candidates nor start the queued ones
+            pool.shutdown(wait=False, cancel_futures=True)
     tracked = np.full((m, len(TRACKED_QUANTITIES), n_grid), np.nan)
     cadence = np.full(m, np.nan)
     d_kin = np.full(m, np.nan)
