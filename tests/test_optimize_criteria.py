@@ -56,7 +56,8 @@ def test_composite_criteria_are_sums_of_their_parts():
     rng = np.random.default_rng(1)
     tracked = t.mean[None] + rng.normal(size=(5, 7, N_GRID)) * t.sd[None] * 2
     X = np.concatenate([rng.uniform(0, 360, (5, 18)), rng.uniform(0, 1, (5, 9))], axis=1)
-    J = {k: evaluate_criterion(c, tracked, X, t) for k, c in NAMED_CRITERIA.items()}
+    neg = -rng.uniform(0.0, 20.0, (5, 30))
+    J = {k: evaluate_criterion(c, tracked, X, t, negative_work_J=neg) for k, c in NAMED_CRITERIA.items()}
     np.testing.assert_allclose(J["J5"], J["J2"] + J["J3"])
     np.testing.assert_allclose(J["J6"], J["J1"] + J["J3"] + J["J4"])
     # NH98 W = n / (2 nmus), n = time steps of one quantity (100), 8 groups with EMG timing (BFsh uses HAMS,
@@ -65,6 +66,13 @@ def test_composite_criteria_are_sums_of_their_parts():
     assert w == 6.25
     assert emg_weight_w(NAMED_CRITERIA["J7"], t) == pytest.approx(w)
     np.testing.assert_allclose(J["J7"], J["J6"] + w * emg_timing_term(X, t))
+    # the Discussion's criteria: J4 + EMG timing (the same W = 100 / 16), and the post-hoc negative work only
+    np.testing.assert_allclose(J["J4EMG"], J["J4"] + w * emg_timing_term(X, t))
+    np.testing.assert_allclose(J["JNEG"], -neg.sum(axis=1))
+    # the tracking criteria ignore the muscle work; JNEG cannot be evaluated without it
+    np.testing.assert_array_equal(J["J7"], evaluate_criterion(NAMED_CRITERIA["J7"], tracked, X, t))
+    with pytest.raises(ValueError, match="negative muscle work"):
+        evaluate_criterion(NAMED_CRITERIA["JNEG"], tracked, X, t)
 
 
 def test_all_points_reading_of_w_counts_every_tracking_point():

@@ -26,6 +26,7 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     initial = ""                # excitations TOML of the starting point ("" = EMG timing, see below)
     emg_sd_fallback_deg = 20.0  # SD for EMG groups whose timing table gives none
     batch_size = 0              # speculative batch of trial points (0 = number of workers)
+    peak_force_scale = 1.0      # factor on every actuator's peak isometric force (NH98 sensitivity: 0.9, 1.1)
     backend = "threads"         # "threads" (simulate_batch on N threads) or "processes"
     [anneal]                    # AnnealSettings: t0, rt, ns, nt, c, eps, neps, maxevl, step0_angle_deg,
                                 # step0_magnitude
@@ -140,6 +141,7 @@ class OptimizeConfig:
     initial: str = ""
     emg_sd_fallback_deg: float = 20.0
     batch_size: int = 0
+    peak_force_scale: float = 1.0
     backend: Literal["threads", "processes"] = "threads"
     anneal: AnnealSettings = AnnealSettings()
     problem: ProblemSettings = ProblemSettings()
@@ -160,6 +162,9 @@ def load_optimize_config(path=None, /) -> OptimizeConfig:
                              key="revolutions")
     if cfg.batch_size < 0:
         raise UserInputError("expected 0 (= workers) or a positive number", path=path, key="batch_size")
+    if not 0.5 <= cfg.peak_force_scale <= 2.0:
+        raise UserInputError(f"expected a factor between 0.5 and 2, found {cfg.peak_force_scale!r}", path=path,
+                             key="peak_force_scale")
     return cfg
 
 
@@ -443,7 +448,7 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
     else:
         init_path = None
         x0 = default_initial_vector(targets)
-    lo, hi = config.problem.full_bounds()
+    lo, hi = config.problem.full_bounds(targets)
     names = parameter_names()
     for k in range(x0.size):
         if k < 2 * len(EXCITATION_GROUPS):  # angles may move by whole revolutions into the bound box
@@ -469,15 +474,21 @@ def run_optimize(targets_dir, out_dir, /, *, criterion: str, config_path=None, s
                             (ResumeMode.ALWAYS if resume else ResumeMode.NEVER), force=force)
     out.mkdir(parents=True, exist_ok=True)
     fit_kw = {} if fit is None else {"bike_fit": fit}
+    extra = {}  # only what differs from the default, so that stand-ins for the simulator keep working
+    if crit.negative_work_weight > 0:
+        extra["muscle_work"] = True
+    if config.peak_force_scale != 1.0:
+        extra["peak_force_scale"] = config.peak_force_scale
     evaluator = (ParallelBatchEvaluator(ModelBatchSimulator(model_path, revolutions=config.revolutions,
-                                                            n_grid=n_grid, **fit_kw), workers=workers,
-                                         backend=config.backend)
+                                                            n_grid=n_grid, **fit_kw, **extra), workers=workers,
+                                        backend=config.backend)
                  if simulator is None else None)
     try:
         result = optimize(targets, crit, simulate_batch=evaluator if simulator is None else simulator, x0=x0,
                           anneal_settings=anneal_settings, problem_settings=config.problem, seed=seed,
                           batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
-                          model_sha256=model_digest(model_path, bike_fit=fit) if simulator is None else None)
+                          model_sha256=(model_digest(model_path, bike_fit=fit, peak_force_scale=config.peak_force_scale)
+                                        if simulator is None else None))
     except CheckpointMismatch as exc:
         raise UserInputError(f"{exc} (or --force to start over)", path=ck, key=exc.key) from None
     except ValueError as exc:
@@ -607,9 +618,10 @@ def _decide_resume(out: Path, ck: Path, mode: ResumeMode, /, *, force: bool) -> 
     return ck.exists()
 
 
-def model_digest(model_path=None, /, *, bike_fit: dict | None = None) -> str:
-    """SHA-256 over the bytes of the model file (None: the shipped one), of the muscle file it names and of the
-    bike fit that overrides the file's (so that a resume at another fit is refused).
+def model_digest(model_path=None, /, *, bike_fit: dict | None = None, peak_force_scale: float = 1.0) -> str:
+    """SHA-256 over the bytes of the model file (None: the shipped one), of the muscle file it names, of the
+    bike fit that overrides the file's (so that a resume at another fit is refused) and of the peak-force factor
+    when it is not 1.
 
     A missing or unreadable file gives the digest of what could be read; loading the model reports the error.
     """
@@ -626,6 +638,8 @@ def model_digest(model_path=None, /, *, bike_fit: dict | None = None) -> str:
             h.update(str(p).encode())
     if bike_fit is not None:
         h.update(json.dumps({k: float(v) for k, v in sorted(bike_fit.items())}).encode())
+    if peak_force_scale != 1.0:
+        h.update(f"peak_force_scale={float(peak_force_scale)!r}".encode())
     return h.hexdigest()
 
 
@@ -644,7 +658,7 @@ def _model_simulation_table(batch_simulator, /, *, revolutions: int, n_grid: int
         from cyclecli.model.excitation import ExcitationPattern
 
         sim = simulate(batch_simulator.model, ExcitationPattern.from_vector(x), revolutions=revolutions,
-                       n_grid=n_grid)
+                       n_grid=n_grid, compiled=getattr(batch_simulator, "compiled", None))
         energetics = revolution_energetics(batch_simulator.model, sim).to_dict() if sim.ok else None
         return BestSimulation(simulation_table(sim.last_revolution), energetics)
 

@@ -57,6 +57,7 @@ from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_forc
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
 from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial_guess
 from cyclecli.model.muscle import (
+    MP_THICKNESS,
     HillCurves,
     equilibrium_fiber_lengths,
     pack_muscle_parameters,
@@ -81,6 +82,7 @@ from cyclecli.model.tabulation import (
     tabulated_kinematics,
     tabulated_mass_and_bias,
 )
+from cyclecli.model.work import fiber_power_W, muscle_work_J, revolution_period_s
 
 logger = logging.getLogger(__name__)
 
@@ -159,6 +161,8 @@ class CompiledModel:
         How the right-hand side evaluates the leg geometry.
     muscles : MuscleSet
     model : BicycleRiderModel
+    hill_curves : HillCurves
+        The curves packed in ``curve_params`` (for the fibre power of :mod:`cyclecli.model.work`).
     """
 
     geo: np.ndarray
@@ -179,6 +183,7 @@ class CompiledModel:
     geometry: Geometry
     muscles: object
     model: object
+    hill_curves: object = None
 
     def args(self, *, exact=False):
         """Positional arguments of the compiled functions (the Horner codes in place of the exponents); with
@@ -241,9 +246,10 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     # curve constants from the model data and config (not the literature defaults): a changed v_max, damping or
     # curve knot in the data file changes the simulation
     if muscles_on:
-        curves = load_hill_curves(model.muscle_file, curve_set=t.muscles.muscle_curves).as_array()
+        hill_curves = load_hill_curves(model.muscle_file, curve_set=t.muscles.muscle_curves)
     else:
-        curves = HillCurves.neptune_hull_1998().as_array()
+        hill_curves = HillCurves.neptune_hull_1998()
+    curves = hill_curves.as_array()
     sc = np.zeros(len(_SC))
     c, f = t.crank_load, t.friction
     sc[SC["crank_inertia"]] = model.crank_inertia_kgm2
@@ -283,7 +289,7 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
                        exponents=np.ascontiguousarray(exponents), coefficients=coefficients, horner_codes=hcodes,
                        muscle_params=np.asfortranarray(mp),  # columns contiguous: the muscle loop vectorises
                        curve_params=curves, group_index=muscle_group_index(groups), table_nodes=nodes,
-                       table_grid=grid, geometry=geometry, muscles=muscles, model=model)
+                       table_grid=grid, geometry=geometry, muscles=muscles, model=model, hill_curves=hill_curves)
     if len(_COMPILED_CACHE) > 16:
         _COMPILED_CACHE.clear()
     _COMPILED_CACHE[key] = cm
@@ -772,8 +778,9 @@ class SimulationResult:
         (``pedal_force_x_N``, ``pedal_force_y_N``, ``pedal_angle_deg``, ``crank_torque_Nm``,
         ``ankle_moment_Nm``, ``knee_moment_Nm``, ``hip_moment_Nm``; right leg), joint angles, muscle arrays
         (n_grid, 30): ``muscle_force_N``, ``fiber_length_m``, ``fiber_velocity_m_s``, ``activation``,
-        ``excitation``, ``muscle_power_W`` (musculotendon power, positive when generating);
-        ``positive_work_J``, ``negative_work_J`` (30,) over the last revolution.
+        ``excitation``, ``muscle_power_W`` (musculotendon power, positive when generating), ``fiber_power_W``
+        (fibre power -F_M v_M, :mod:`cyclecli.model.work`); ``positive_work_J``, ``negative_work_J`` (30,): fibre
+        work over the last revolution (:func:`cyclecli.model.work.muscle_work_J` of the grid, periodic).
     cadence_rpm_per_revolution, mean_power_W_per_revolution : ndarray, shape (revolutions,)
         Mean cadence and mean crank power (both pedals' crank torques times crank speed) of each revolution.
     status : str
@@ -814,6 +821,10 @@ class BatchResult:
     brake_work_J : ndarray, shape (m,)
         Work absorbed by the crank load and bearing over the last revolution, ``-integral tau_load theta' dt``
         (positive; 225 W x period for NH98's constant-power ergometer at steady state).
+    negative_work_J : ndarray, shape (m, 30), optional
+        Negative fibre work of each actuator over the last revolution (J, <= 0; NaN for failed candidates), by
+        the same rule as ``simulate`` (:func:`cyclecli.model.work.muscle_work_J` on the grid); only with
+        ``simulate_batch(..., muscle_work=True)``, else None.
     """
 
     tracked: np.ndarray
@@ -822,6 +833,7 @@ class BatchResult:
     crank_angle_deg: np.ndarray
     delta_kinetic_energy_J: np.ndarray | None = None
     brake_work_J: np.ndarray | None = None
+    negative_work_J: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1077,6 +1089,12 @@ def _per_revolution(hist, theta0, revolutions, *, crank_length_m):
     return cad, powr
 
 
+def _grid_fiber_power_W(cm, tendon_force_N, fiber_length_m, fiber_velocity_m_s):
+    """Fibre power (n_grid, 30) of the recorded tendon forces and fibre states (:func:`cyclecli.model.work`)."""
+    return fiber_power_W(tendon_force_N, fiber_length_m, fiber_velocity_m_s,
+                         thickness_m=np.asarray(cm.muscle_params)[:, MP_THICKNESS], curves=cm.hill_curves)
+
+
 def _last_revolution(cm, hist, theta_start, *, n_grid):
     cols = np.arange(hist.shape[1])
     out = np.empty((hist.shape[1], n_grid))
@@ -1099,18 +1117,12 @@ def _last_revolution(cm, hist, theta_start, *, n_grid):
     # musculotendon power, positive when the muscle generates (shortens under tension)
     power = -last["muscle_force_N"] * last["mt_velocity_m_s"]
     last["muscle_power_W"] = power
-    # work over the revolution from the full-resolution history (sign-split trapezoid in time)
-    t = hist[:, 0]
-    th = hist[:, 1]
-    sel = th >= theta_start - 1e-12
-    f = hist[sel][:, NREC_CORE:NREC_CORE + N_MUS]
-    v = hist[sel][:, NREC_CORE + 6 * N_MUS:NREC_CORE + 7 * N_MUS]
-    p = -f * v
-    dt = np.diff(t[sel])[:, None]
-    pp = np.clip(p, 0, None)
-    pn = np.clip(p, None, 0)
-    last["positive_work_J"] = np.sum(0.5 * (pp[1:] + pp[:-1]) * dt, axis=0)
-    last["negative_work_J"] = np.sum(0.5 * (pn[1:] + pn[:-1]) * dt, axis=0)
+    # fibre power and work over the revolution: the package's one rule (cyclecli.model.work), on the crank-angle
+    # grid, so that simulate, the optimiser's batch path and the report give the same numbers
+    last["fiber_power_W"] = _grid_fiber_power_W(cm, last["muscle_force_N"], last["fiber_length_m"],
+                                                last["fiber_velocity_m_s"])
+    last["positive_work_J"], last["negative_work_J"] = muscle_work_J(
+        last["fiber_power_W"], last["time_s"], period_s=revolution_period_s(last["time_s"]))
     last["muscle_names"] = tuple(f"{n}_r" for n in MUSCLE_NAMES) + tuple(f"{n}_l" for n in MUSCLE_NAMES)
     last["hip_force_N"] = idr.hip_force_N
     last["knee_force_N"] = idr.knee_force_N
@@ -1122,16 +1134,16 @@ def _last_revolution(cm, hist, theta_start, *, n_grid):
 def _batch_one(integrate, i, y0s, excs, edges, n_edges, h, theta_ends, t_max, n_max, n_grid, theta_starts, cols,
                out, status, ok, args):
     """Integrate candidate ``i`` of a batch and resample its last revolution into ``out[i]`` (releases the GIL)."""
-    hist = np.empty((n_max, NREC_CORE))
+    hist = np.empty((n_max, NREC_FULL if full else NREC_CORE))
     # only the last revolution is resampled: record from just before its start
     n, st = integrate(y0s[i], excs[i], np.ascontiguousarray(edges[i, :n_edges[i]]), h, theta_ends[i], t_max, hist,
-                      False, theta_starts[i] - 0.05, *args)
+                      full, theta_starts[i] - 0.05, *args)
     status[i] = st
     ok[i] = st == STATUS_OK and _resample_last_revolution(hist, n, theta_starts[i], n_grid, cols, out[i])
 
 
 def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, step_s=None,
-                   compiled=None, geometry=Geometry.TABULATED) -> BatchResult:
+                   compiled=None, geometry=Geometry.TABULATED, muscle_work=False) -> BatchResult:
     """Simulate many excitation parameter vectors at once (the optimiser's entry point), in parallel.
 
     Parameters
@@ -1147,12 +1159,16 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     compiled : CompiledModel, optional
     geometry : Geometry
         As :func:`simulate`.
+    muscle_work : bool
+        Also record the muscle states and return ``negative_work_J`` (m, 30) (the post-hoc criterion). Recording
+        does not change the integration: the other outputs are bit-identical either way.
 
     Returns
     -------
     BatchResult
         ``tracked`` (m, 7, n_grid) in ``QUANTITY_UNITS`` (pedal angle in deg), ``mean_cadence_rpm`` (m,) over
-        the last revolution, ``ok`` (m,). Failed or stalled candidates have ``ok = False`` and NaN curves.
+        the last revolution, ``ok`` (m,), ``negative_work_J`` (m, 30) or None. Failed or stalled candidates have
+        ``ok = False`` and NaN curves.
 
     Notes
     -----
@@ -1186,8 +1202,9 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     theta_starts = y0s[:, 0] + 2 * math.pi * (revolutions - 1)
     t_max = it.max_time_factor * 2 * math.pi * revolutions / max(float(np.min(y0s[:, 3])), 1e-3)
     n_max = int(t_max / h) + 3
-    cols = np.arange(NREC_CORE)
-    out = np.full((m, NREC_CORE, n_grid), np.nan)
+    ncol = NREC_FULL if muscle_work else NREC_CORE
+    cols = np.arange(ncol)
+    out = np.full((m, ncol, n_grid), np.nan)
     status = np.zeros(m, dtype=np.int64)
     ok = np.zeros(m, dtype=np.bool_)
     integrate = _fixed_step(name)
@@ -1195,7 +1212,8 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     n_threads = min(m, numba.get_num_threads())
     job = functools.partial(_batch_one, integrate, y0s=y0s, excs=excs, edges=edges, n_edges=n_edges, h=h,
                             theta_ends=theta_ends, t_max=t_max, n_max=n_max, n_grid=n_grid, theta_starts=theta_starts,
-                            cols=cols, out=out, status=status, ok=ok, args=args)
+                            cols=cols, out=out, status=status, ok=ok, args=args,
+                            full=bool(muscle_work))
     if n_threads <= 1:
         for i in range(m):
             job(i)
@@ -1210,6 +1228,7 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     cadence = np.full(m, np.nan)
     d_kin = np.full(m, np.nan)
     w_brake = np.full(m, np.nan)
+    neg_work = np.full((m, 2 * N_MUS_LEG), np.nan) if muscle_work else None
     for i in range(m):
         if not ok[i]:
             continue
@@ -1227,9 +1246,14 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
             ok[i] = False
             continue
         d_kin[i], w_brake[i] = _last_revolution_energy(cm, grid)
+        if muscle_work:
+            blk = {b: out[i, NREC_CORE + k * N_MUS:NREC_CORE + (k + 1) * N_MUS].T for k, b in enumerate(MUS_BLOCKS)}
+            p = _grid_fiber_power_W(cm, blk["force"], blk["fiber_length"], blk["fiber_velocity"])
+            t_rev = t - t[0]
+            neg_work[i] = muscle_work_J(p, t_rev, period_s=revolution_period_s(t_rev))[1]
     return BatchResult(tracked=tracked, mean_cadence_rpm=cadence, ok=ok,
                        crank_angle_deg=np.arange(n_grid) * 360.0 / n_grid, delta_kinetic_energy_J=d_kin,
-                       brake_work_J=w_brake)
+                       brake_work_J=w_brake, negative_work_J=neg_work)
 
 
 def _last_revolution_energy(cm, grid, /):

@@ -48,6 +48,9 @@ from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES, circular
 EMG_TIMING = "emg_timing"
 """Name of the EMG timing term in criterion definitions and RMS tables."""
 
+NEGATIVE_WORK = "negative_muscle_work"
+"""Name of the negative-muscle-work term (the post-hoc criterion, see the block after NAMED_CRITERIA)."""
+
 EMG_SOURCE_GROUP = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", "BFsh": "HAMS", "GAS": "GAS",
                     "RF": "RF", "TA": "TA"}
 """Excitation group -> EMG group whose timing it tracks (HAMS for BFsh, NH98; PSOAS has none)."""
@@ -84,7 +87,7 @@ class Criterion:
     terms: tuple
 
     def __post_init__(self):
-        allowed = set(TRACKED_QUANTITIES) | {EMG_TIMING}
+        allowed = set(TRACKED_QUANTITIES) | {EMG_TIMING, NEGATIVE_WORK}
         seen = set()
         for q, w in self.terms:
             if q not in allowed:
@@ -107,6 +110,11 @@ class Criterion:
     def emg_weight(self) -> float:
         """Multiplier of the automatic EMG weight W (0 when the criterion has no timing term)."""
         return float(dict(self.terms).get(EMG_TIMING, 0.0))
+
+    @property
+    def negative_work_weight(self) -> float:
+        """Weight (per J) of the summed negative fibre work of all actuators (0 for the tracking criteria)."""
+        return float(dict(self.terms).get(NEGATIVE_WORK, 0.0))
 
     def to_dict(self) -> dict:
         """JSON/TOML-able form ``{"name": ..., "terms": [[quantity, weight], ...]}``."""
@@ -132,7 +140,18 @@ NAMED_CRITERIA = {
     "J6": Criterion("J6", _terms(*_J6)),
     "J7": Criterion("J7", _terms(*_J6, EMG_TIMING)),
 }
-"""The seven criteria of Neptune & Hull (1998), eqs. 5-12."""
+"""The seven criteria of Neptune & Hull (1998), eqs. 5-12, and the two of its Discussion (below)."""
+
+# --- criteria of the Discussion of NH98 (not in eqs. 5-12) ------------------------------------------------------
+# JNEG, the post-hoc criterion: "minimise the negative muscle power" only, subject to the cadence constraint
+# (the paper reports nearly twice the errors of J7). Its value is the negative fibre work of all 30 actuators over
+# the last revolution, in J, made positive: J_NEG = -sum_m W^-_m (cyclecli.model.work). The paper does not say
+# whether power or work, nor over which actuators; work over the revolution of both legs is the integral of the
+# negative power, so the minimiser is the same as for the mean negative power.
+# J4EMG: J4 (crank torque and pedal angle) plus the EMG timing term with the same W as J7 (emg_weight_w), as J7
+# adds it to J6 (Discussion: "when the muscle timing was added to criterion J4").
+NAMED_CRITERIA["JNEG"] = Criterion("JNEG", ((NEGATIVE_WORK, 1.0),))
+NAMED_CRITERIA["J4EMG"] = Criterion("J4EMG", _terms(*_J4, EMG_TIMING))
 
 
 def criterion_from_mapping(mapping: dict, /) -> Criterion:
@@ -300,7 +319,8 @@ def emg_timing_term(X, targets: TrackingTargets, /) -> np.ndarray:
 
 
 def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTargets, /, *,
-                       emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING) -> np.ndarray:
+                       emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING,
+                       negative_work_J=None) -> np.ndarray:
     """Criterion values of a batch of candidates.
 
     Parameters
@@ -313,11 +333,14 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
     targets : TrackingTargets
     emg_weight_reading : EmgWeightReading
         What n is in W = n / (2 n_mus) (module docstring).
+    negative_work_J : ndarray, shape (m, n_actuators), optional
+        Negative fibre work per actuator over the last revolution (J, <= 0); required when the criterion has a
+        ``negative_muscle_work`` term (``simulate_batch(..., muscle_work=True)``).
 
     Returns
     -------
     ndarray, shape (m,)
-        ``sum_q w_q J_q + w_EMG W J_EMG`` (see the module docstring).
+        ``sum_q w_q J_q + w_EMG W J_EMG - w_neg sum_m W^-_m`` (see the module docstring and ``JNEG``).
     """
     # a row-wise sum, not a matrix product: BLAS may sum differently for different batch sizes, and a resumed
     # or speculative run must see bit-identical values whatever the batch
@@ -325,6 +348,11 @@ def evaluate_criterion(criterion: Criterion, tracked, X, targets: TrackingTarget
     if criterion.emg_weight > 0:
         w = emg_weight_w(criterion, targets, reading=emg_weight_reading)
         j = j + criterion.emg_weight * w * emg_timing_term(X, targets)
+    if criterion.negative_work_weight > 0:
+        if negative_work_J is None:
+            raise ValueError(f"criterion {criterion.name} needs the negative muscle work of the simulations "
+                             "(simulate_batch(..., muscle_work=True))")
+        j = j - criterion.negative_work_weight * np.sum(np.asarray(negative_work_J, dtype=float), axis=-1)
     return j
 
 

@@ -45,6 +45,8 @@ class BatchOutcome:
     ok : ndarray of bool, shape (m,)
     delta_kinetic_energy_J, brake_work_J : ndarray, shape (m,), optional
         Last revolution's energetics (the steady-state constraint); None when the simulator gives none.
+    negative_work_J : ndarray, shape (m, 30), optional
+        Negative fibre work per actuator (only when the simulation was asked for it; the post-hoc criterion).
     """
 
     tracked: np.ndarray
@@ -52,6 +54,7 @@ class BatchOutcome:
     ok: np.ndarray
     delta_kinetic_energy_J: np.ndarray | None = None
     brake_work_J: np.ndarray | None = None
+    negative_work_J: np.ndarray | None = None
 
     @classmethod
     def of(cls, result) -> BatchOutcome:
@@ -61,7 +64,8 @@ class BatchOutcome:
             return None if v is None else np.asarray(v, dtype=float)
 
         return cls(np.asarray(result.tracked, dtype=float), np.asarray(result.mean_cadence_rpm, dtype=float),
-                   np.asarray(result.ok, dtype=bool), opt("delta_kinetic_energy_J"), opt("brake_work_J"))
+                   np.asarray(result.ok, dtype=bool), opt("delta_kinetic_energy_J"), opt("brake_work_J"),
+                   opt("negative_work_J"))
 
     @classmethod
     def concatenate(cls, parts) -> BatchOutcome:
@@ -73,7 +77,8 @@ class BatchOutcome:
             return None if any(v is None for v in vals) else np.concatenate(vals)
 
         return cls(np.concatenate([p.tracked for p in parts]), np.concatenate([p.mean_cadence_rpm for p in parts]),
-                   np.concatenate([p.ok for p in parts]), opt("delta_kinetic_energy_J"), opt("brake_work_J"))
+                   np.concatenate([p.ok for p in parts]), opt("delta_kinetic_energy_J"), opt("brake_work_J"),
+                   opt("negative_work_J"))
 
 
 _WORKER_FUNC = None
@@ -141,22 +146,49 @@ class ModelBatchSimulator:
         Crank-angle samples of the last revolution (the targets' grid).
     bike_fit : dict, optional
         ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` overriding the model file's (``BicycleRiderModel.with_bike_fit``).
+    muscle_work : bool
+        Also return the negative fibre work per actuator (``simulate_batch(..., muscle_work=True)``).
+    peak_force_scale : float
+        Factor on the peak isometric force of every actuator (NH98 sensitivity analysis: +-10 %, all scaled
+        together); 1 = the model file's.
     """
 
-    def __init__(self, model_path=None, *, revolutions: int = 4, n_grid: int = 100, bike_fit: dict | None = None):
+    def __init__(self, model_path=None, *, revolutions: int = 4, n_grid: int = 100, bike_fit: dict | None = None,
+                 muscle_work: bool = False, peak_force_scale: float = 1.0):
         self.model_path = None if model_path is None else str(model_path)
         self.revolutions = int(revolutions)
         self.n_grid = int(n_grid)
         self.bike_fit = None if bike_fit is None else {k: float(v) for k, v in bike_fit.items()}
+        self.muscle_work = bool(muscle_work)
+        self.peak_force_scale = float(peak_force_scale)
         self._model = None
+        self._compiled = None
 
     def __getstate__(self):
         return {"model_path": self.model_path, "revolutions": self.revolutions, "n_grid": self.n_grid,
-                "bike_fit": self.bike_fit}
+                "bike_fit": self.bike_fit, "muscle_work": self.muscle_work, "peak_force_scale": self.peak_force_scale}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
         self._model = None
+        self._compiled = None
+
+    @property
+    def compiled(self):
+        """The packed model, with the peak isometric forces scaled by ``peak_force_scale``."""
+        if self._compiled is None:
+            import dataclasses
+
+            from cyclecli.model.muscle import MP_PEAK_FORCE
+            from cyclecli.model.simulate import compile_model
+
+            cm = compile_model(self.model)
+            if self.peak_force_scale != 1.0:
+                mp = np.array(cm.muscle_params, order="F")
+                mp[:, MP_PEAK_FORCE] *= self.peak_force_scale
+                cm = dataclasses.replace(cm, muscle_params=mp)
+            self._compiled = cm
+        return self._compiled
 
     @property
     def model(self):
@@ -178,7 +210,8 @@ class ModelBatchSimulator:
         except ImportError:  # the package root does not re-export it yet
             from cyclecli.model.simulate import simulate_batch
 
-        return simulate_batch(self.model, np.atleast_2d(X), revolutions=self.revolutions, n_grid=self.n_grid)
+        return simulate_batch(self.model, np.atleast_2d(X), revolutions=self.revolutions, n_grid=self.n_grid,
+                              compiled=self.compiled, muscle_work=self.muscle_work)
 
 
 class ParallelBatchEvaluator:

@@ -87,6 +87,10 @@ class ProblemSettings:
     emg_weight_reading : EmgWeightReading
         What n is in the EMG weight W = n / (2 n_mus) of J7 (:mod:`cyclecli.optimize.criteria`): ``time_steps``
         (default, NH98's formula: W = 6.25 on 100 points) or ``all_points`` (W = 43.75 for J7).
+    emg_window_sd : float
+        0 (default): every group has the onset/offset boxes above. k > 0: each group with EMG timing has its
+        own boxes ``EMG mean +- k SD`` of its onset and offset (NH98, J6 "confined to within two standard
+        deviations of the mean EMG timing": k = 2); groups without EMG (PSOAS) keep the boxes above.
     """
 
     onset_bounds_deg: tuple[float, float] = (0.0, 360.0)
@@ -100,6 +104,7 @@ class ProblemSettings:
     steady_state_band: float = STEADY_STATE_TOLERANCE
     steady_state_penalty_weight: float = 10.0
     emg_weight_reading: EmgWeightReading = DEFAULT_EMG_WEIGHT_READING
+    emg_window_sd: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "emg_weight_reading", EmgWeightReading(self.emg_weight_reading))
@@ -121,13 +126,29 @@ class ProblemSettings:
             raise ValueError("steady_state_band must be positive")
         if not self.steady_state_penalty_weight >= 0:
             raise ValueError("steady_state_penalty_weight must be >= 0 (0 disables the steady-state constraint)")
+        if not (np.isfinite(self.emg_window_sd) and self.emg_window_sd >= 0):
+            raise ValueError("emg_window_sd must be >= 0 (0 = no per-group EMG window)")
 
-    def full_bounds(self):
-        """Lower and upper bounds of the full 27-vector, each shape (27,)."""
+    def full_bounds(self, targets: TrackingTargets | None = None):
+        """Lower and upper bounds of the full 27-vector, each shape (27,).
+
+        With ``emg_window_sd > 0`` the onset/offset bounds of the groups with EMG timing in ``targets`` are
+        ``mean +- emg_window_sd * SD`` (capped at 360 deg wide); ``targets`` is then required.
+        """
         lo = np.concatenate([np.full(N_GROUPS, self.onset_bounds_deg[0]), np.full(N_GROUPS, self.offset_bounds_deg[0]),
                              np.full(N_GROUPS, self.magnitude_bounds[0])])
         hi = np.concatenate([np.full(N_GROUPS, self.onset_bounds_deg[1]), np.full(N_GROUPS, self.offset_bounds_deg[1]),
                              np.full(N_GROUPS, self.magnitude_bounds[1])])
+        if self.emg_window_sd > 0:
+            if targets is None:
+                raise ValueError("emg_window_sd > 0 needs the EMG timing of the targets")
+            k = self.emg_window_sd
+            mask = targets.emg_mask
+            for off, mean, sd in ((0, targets.emg_onset_deg, targets.emg_onset_sd_deg),
+                                  (N_GROUPS, targets.emg_offset_deg, targets.emg_offset_sd_deg)):
+                half = np.minimum(k * sd[mask], 180.0)
+                lo[off:off + N_GROUPS][mask] = mean[mask] - half
+                hi[off:off + N_GROUPS][mask] = mean[mask] + half
         return lo.astype(float), hi.astype(float)
 
 
@@ -201,9 +222,11 @@ class ExcitationProblem:
                 raise ValueError("x_fixed is required when some parameters are fixed")
             x_fixed = np.full(N_PARAMS, np.nan)
         self.x_fixed = np.asarray(x_fixed, dtype=float)
-        lo, hi = settings.full_bounds()
+        lo, hi = settings.full_bounds(targets)
         self.lower, self.upper = lo[self.free], hi[self.free]
-        self.n_points = n_tracking_points(criterion, targets)
+        # n of the cadence penalty: a criterion without tracked curves (JNEG) uses the grid size, so that one
+        # band-width outside costs 2 w_c n_grid, far above its value (tens of J)
+        self.n_points = max(n_tracking_points(criterion, targets), int(np.asarray(targets.crank_angle_deg).size))
         self.n_failed = 0
         self.n_out_of_band = 0
         self.n_not_steady = 0
@@ -263,8 +286,15 @@ class ExcitationProblem:
         j = np.full(m, np.nan)
         good = ~failed
         if good.any():
+            neg = getattr(result, "negative_work_J", None)
+            if neg is not None:
+                neg = np.asarray(neg, dtype=float).reshape(m, -1)
+                bad = ~np.all(np.isfinite(neg), axis=1)
+                failed |= bad & (self.criterion.negative_work_weight > 0)
+                good = ~failed
+                neg = neg[good]
             j[good] = evaluate_criterion(self.criterion, tracked[good], X[good], self.targets,
-                                        emg_weight_reading=s.emg_weight_reading)
+                                        emg_weight_reading=s.emg_weight_reading, negative_work_J=neg)
         excess = np.maximum(np.abs(cadence - s.target_cadence_rpm) - s.cadence_band_rpm, 0.0)
         excess = np.where(failed, 0.0, excess)
         f = np.where(failed, s.failure_penalty,

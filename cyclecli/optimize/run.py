@@ -243,7 +243,7 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
     if x0.shape != (N_PARAMS,):
         raise ValueError(f"x0 must have shape ({N_PARAMS},), got {x0.shape}")
     problem = ExcitationProblem(simulate_batch, criterion, targets, settings=problem_settings, free=free, x_fixed=x0)
-    lo, hi = problem_settings.full_bounds()
+    lo, hi = problem_settings.full_bounds(targets)
     if np.any(x0[problem.free] < lo[problem.free]) or np.any(x0[problem.free] > hi[problem.free]):
         bad = [n for n, v, a, b, f in zip(parameter_names(), x0, lo, hi, problem.free, strict=True)
                if f and not a <= v <= b]

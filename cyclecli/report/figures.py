@@ -3,7 +3,8 @@
 Every function draws one figure with the shared style (:mod:`cyclecli.report.style`), writes it as PNG and PDF
 (atomically) and returns ``(paths, caption)``. No physics is recomputed: curves, intervals and magnitudes are
 read from the targets folder and the optimisation result folders; the only arithmetic is the integration of
-each muscle's power over the revolution for its negative work (see :func:`negative_work_J`).
+each muscle's fibre power over the revolution for its work, by the package's one rule
+(:func:`cyclecli.model.work.muscle_work_J`, see :func:`negative_work_J`).
 """
 
 from __future__ import annotations
@@ -311,27 +312,20 @@ def figure5_magnitudes(targets, results, stem, /, *, formats=("png", "pdf")):
 
 
 def negative_work_J(time_s, power_W, /):
-    """Negative work of a muscle over one revolution (J, <= 0), by periodic sign-split trapezoidal integration.
+    """Negative work of a muscle over one revolution (J, <= 0): :func:`cyclecli.model.work.muscle_work_J`.
 
     Parameters
     ----------
     time_s : array_like, shape (n,)
-        Times of the crank-angle samples of the revolution, increasing (any origin).
+        Times of the crank-angle samples of the revolution (0 .. 360 - 360/n deg), increasing (any origin).
     power_W : array_like, shape (n,)
-        Musculotendon power at those samples (positive when the muscle delivers energy).
+        Fibre power at those samples (positive when the fibre generates).
 
     Returns
     -------
     float
-        ``W_neg = integral over the revolution of min(P, 0) dt`` for the piecewise-linear interpolant of P.
-
-    Notes
-    -----
-    The samples cover [0, 360) deg, so the revolution ends one step after the last sample; its duration is
-    taken as ``T = (t_{n-1} - t_0) n / (n - 1)`` (the mean sample spacing extended by one step) and the last
-    interval joins the last sample to the first one of the next revolution (the cycle is periodic). An interval
-    whose ends differ in sign is split at its zero crossing, so positive plus negative work equals the
-    trapezoidal integral of P exactly.
+        ``W_neg = integral over the revolution of min(P, 0) dt`` of the periodic piecewise-linear interpolant of
+        P; the revolution lasts :func:`cyclecli.model.work.revolution_period_s` (the package's one rule).
     """
     return _periodic_signed_work(time_s, power_W)[1]
 
@@ -342,31 +336,31 @@ def positive_work_J(time_s, power_W, /):
 
 
 def _periodic_signed_work(time_s, power_W):
+    from cyclecli.model.work import muscle_work_J, revolution_period_s
+
     t = np.asarray(time_s, dtype=float)
-    p = np.asarray(power_W, dtype=float)
-    n = t.size
-    if n < 2:
+    if t.size < 2:
         return 0.0, 0.0
-    period = (t[-1] - t[0]) * n / (n - 1)
-    dt = np.append(np.diff(t), period - (t[-1] - t[0]))
-    p0, p1 = p, np.roll(p, -1)
-    cross = p0 * p1 < 0.0
-    denom = np.where(cross, np.abs(p0) + np.abs(p1), 1.0)
-    pos_sum = np.maximum(p0, 0.0) + np.maximum(p1, 0.0)
-    neg_sum = np.minimum(p0, 0.0) + np.minimum(p1, 0.0)
-    # at a crossing each sign's part is a triangle: 0.5 dt P_end^2 / (|P0| + |P1|)
-    pos = np.where(cross, 0.5 * dt * pos_sum**2 / denom, 0.5 * dt * pos_sum)
-    neg = np.where(cross, -0.5 * dt * neg_sum**2 / denom, 0.5 * dt * neg_sum)
-    return float(pos.sum()), float(neg.sum())
+    pos, neg = muscle_work_J(power_W, t, period_s=revolution_period_s(t))
+    return float(pos), float(neg)
 
 
 def _muscle_curves(sim):
-    """Muscle -> (group, crank angle, time, force, power), muscles in file order."""
+    """Muscle -> (group, crank angle, time, force, fibre power), muscles in file order.
+
+    The power is the fibre power ``fiber_power_W`` (cyclecli.model.work); results written before that column
+    existed only have the musculotendon power ``power_W``, which is used instead (logged).
+    """
+    col = "fiber_power_W"
+    if col not in sim.columns:
+        logger.warning("simulation.parquet has no fiber_power_W column (an older result): muscle work from the "
+                       "musculotendon power power_W instead; re-run the optimisation for fibre work")
+        col = "power_W"
     out = {}
     for m in dict.fromkeys(sim["muscle"]):
         d = sim[sim["muscle"] == m].sort_values("crank_angle_deg")
         out[m] = (str(d["group"].iloc[0]), d["crank_angle_deg"].to_numpy(float), d["time_s"].to_numpy(float),
-                  d["force_N"].to_numpy(float), d["power_W"].to_numpy(float))
+                  d["force_N"].to_numpy(float), d[col].to_numpy(float))
     return out
 
 
@@ -409,11 +403,11 @@ def muscle_figures(result, sim, stem_prefix, /, *, formats=("png", "pdf")):
 
     cap_f = (f"Muscle forces, criterion {crit}: musculotendon force (N, tension positive) of each right-leg "
              "muscle over the crank cycle (0 deg = top dead centre, pedaling direction); group in brackets.")
-    cap_p = (f"Muscle powers, criterion {crit}: musculotendon power (W; positive = the muscle delivers energy, "
+    cap_p = (f"Muscle powers, criterion {crit}: fibre power -F_M v_M (W; positive = the fibre delivers energy, "
              "shortening under tension; shaded = negative power, energy absorbed) over the crank cycle; the "
              "negative work per revolution is given in each panel.")
     cap_w = (f"Muscle work per revolution, criterion {crit}: positive and negative work (J) of each right-leg "
-             "muscle, integrals of the positive and negative parts of its power over the last simulated "
+             "muscle, integrals of the positive and negative parts of its fibre power over the last simulated "
              "revolution.")
     for kind, cap in (("forces", cap_f), ("powers", cap_p)):
         with style.new_figure(width, height, layout=None) as fig:
