@@ -13,7 +13,13 @@ from cyclecli.cli._common import say
 @click.option("--only", "only", default=None, metavar="STAGE",
               help="Run only this stage (sample_data, process, inverse_dynamics, optimize, optimize.J7, report).")
 @click.option("--dry-run", is_flag=True, help="Only list the stages that would run, and why.")
-def command(pipeline_file, force, only, dry_run):
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run independent stages (each optimisation...) as tasks of a Dask cluster: tcp://HOST:8786 of a "
+                   "running `dask scheduler`, or 'local' for a LocalCluster on this machine [default: serially, "
+                   "in this process]. Needs pip install 'cyclecli[dask]'.")
+@click.option("--local-workers", type=click.IntRange(min=1), default=None,
+              help="Worker processes of --scheduler local [default: one per core].")
+def command(pipeline_file, force, only, dry_run, scheduler, local_workers):
     """Run the stages of PIPELINE_FILE (see docs/pipelines.md), skipping those whose inputs and parameters have
     not changed since their last run.
     """
@@ -28,6 +34,10 @@ def command(pipeline_file, force, only, dry_run):
     t0 = time.perf_counter()
 
     current = {"key": None}
+    if local_workers is not None and scheduler != "local":
+        from cyclecli.errors import UserInputError
+
+        raise UserInputError("--local-workers goes with --scheduler local", key="local_workers")
 
     def on_event(event, stage, index, total, detail):
         current["key"] = stage.key if event == "start" else None
@@ -42,7 +52,8 @@ def command(pipeline_file, force, only, dry_run):
             say(f"{tag}: would run ({detail})", markup=f"[cyan]{tag}: would run ({detail})[/cyan]")
 
     try:
-        outcomes = run_pipeline(pipeline, force=force, only=only, on_event=on_event, dry_run=dry_run)
+        outcomes = run_pipeline(pipeline, force=force, only=only, on_event=on_event, dry_run=dry_run,
+                                scheduler=scheduler, local_workers=local_workers)
     except Exception:
         where = f" in stage '{current['key']}'" if current["key"] else ""
         say(f"pipeline stopped{where}: outputs of the finished stages are kept; fix the problem and re-run to "

@@ -157,7 +157,8 @@ def load_state(path, /) -> dict:
 
 def run_stages(stages: Sequence[Stage], /, *, state_path, force: bool = False, only: str | None = None,
                on_event: Callable[[str, Stage, int, int, str], None] | None = None,
-               dry_run: bool = False) -> list[StageOutcome]:
+               dry_run: bool = False, scheduler: str | None = None,
+               local_workers: int | None = None) -> list[StageOutcome]:
     """Run ``stages`` in order, skipping up-to-date ones.
 
     Parameters
@@ -176,6 +177,13 @@ def run_stages(stages: Sequence[Stage], /, *, state_path, force: bool = False, o
         ``"would run"``; the CLI uses it to show progress. ``index`` counts from 1 over the selected stages.
     dry_run : bool
         Only say which stages would run (status ``"would run"``) and why; nothing is executed or written.
+    scheduler : str, optional
+        None: run the stages one after the other in this process. ``"tcp://HOST:PORT"``: submit every stage
+        whose upstream stages are done as a task to that Dask cluster (independent stages run at once);
+        ``"local"``: the same on a new ``LocalCluster`` of ``local_workers`` processes (default: one per core).
+        Results, folders, state file and up-to-date checks are the same either way.
+    local_workers : int, optional
+        Workers of the ``"local"`` cluster.
 
     Returns
     -------
@@ -198,7 +206,10 @@ def run_stages(stages: Sequence[Stage], /, *, state_path, force: bool = False, o
     if dry_run:
         return _run_selected(selected, state, state_path, force, on_event, dry_run)
     with _lock(state_path.with_name(LOCK_FILE_NAME)):
-        return _run_selected(selected, state, state_path, force, on_event, dry_run)
+        if scheduler is None:
+            return _run_selected(selected, state, state_path, force, on_event, dry_run)
+        with dask_client(scheduler, n_workers=local_workers) as client:
+            return _run_selected_dask(selected, state, state_path, force, on_event, client)
 
 
 LOCK_FILE_NAME = ".pipeline.lock"
@@ -281,12 +292,7 @@ def _run_selected(selected, state, state_path, force, on_event, dry_run):
         t0 = time.perf_counter()
         _execute_atomically(stage, h_in)
         wall = time.perf_counter() - t0
-        h_out, _ = tree_hash([stage.output_dir])
-        state["stages"][stage.key] = {
-            "input_hash": h_in, "output_hash": h_out, "wall_time_s": round(wall, 3),
-            "finished_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "cyclecli_version": __version__, "output_dir": str(stage.output_dir)}
-        write_text_atomic(state_path, json.dumps(state, indent=2, sort_keys=True) + "\n")
+        _record(state, state_path, stage, h_in, wall)
         logger.info("%s: done in %.1f s", stage.key, wall)
         event("done", stage, i, len(selected), f"{wall:.1f} s")
         outcomes.append(StageOutcome(stage.key, "ran", wall, stage.output_dir, reason))
@@ -338,3 +344,123 @@ def _execute_atomically(stage: Stage, h_in: str) -> None:
     os.replace(partial, out)
     if old.exists():
         shutil.rmtree(old)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Dask: independent stages as tasks of a cluster
+# ----------------------------------------------------------------------------------------------------------
+
+LOCAL_SCHEDULER = "local"
+"""``scheduler`` value that starts a :class:`distributed.LocalCluster` on this machine."""
+
+
+def _remote_execute(stage: Stage, h_in: str) -> str:
+    """What a Dask task runs: the stage, into its partial folder, swapped in on success (as serially).
+
+    A task re-run after its worker died finds the partial folder with the same input hash and resumes it (an
+    optimisation continues from its checkpoint).
+    """
+    _execute_atomically(stage, h_in)
+    return stage.key
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str, /, *, n_workers: int | None = None):
+    """A :class:`distributed.Client` of the cluster at ``scheduler`` (``tcp://HOST:8786``), or of a new
+    ``LocalCluster`` (processes with one thread each) for ``"local"``; closed (and the local cluster shut down)
+    on exit.
+
+    Raises
+    ------
+    UserInputError
+        If ``distributed`` is not installed (``pip install cyclecli[dask]``) or the scheduler cannot be reached.
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UserInputError("--scheduler needs Dask distributed: pip install 'cyclecli[dask]'",
+                             key="scheduler") from None
+    cluster = None
+    try:
+        if scheduler == LOCAL_SCHEDULER:
+            from cyclecli.optimize.parallel import default_workers
+
+            cluster = LocalCluster(n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout="30s")
+            except (OSError, TimeoutError) as exc:
+                raise UserInputError(f"cannot reach the Dask scheduler {scheduler!r} ({exc})",
+                                     key="scheduler") from None
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_selected_dask(selected, state, state_path, force, on_event, client):
+    """Run the selected stages on a Dask cluster: a stage is submitted as soon as every selected stage that
+    produces one of its inputs has finished (or was skipped); up-to-date checks, state updates and events happen
+    here, the stage's work on a worker.
+    """
+    from distributed import wait
+
+    event = on_event or (lambda *a: None)
+    index = {s.key: i for i, s in enumerate(selected, start=1)}
+    keys = set(index)
+    deps = {s.key: {s.produced_by[Path(p)] for p in s.inputs if s.produced_by.get(Path(p)) in keys} for s in selected}
+    done: set = set()
+    waiting = list(selected)
+    running: dict = {}
+    outcomes: dict = {}
+    try:
+        while waiting or running:
+            for stage in [s for s in waiting if deps[s.key] <= done]:
+                waiting.remove(stage)
+                i = index[stage.key]
+                _check_inputs(stage)
+                h_in = input_hash(stage)
+                up_to_date, reason = _up_to_date(stage, state["stages"].get(stage.key), h_in)
+                if up_to_date and not force:
+                    logger.info("%s: up to date, skipped", stage.key)
+                    event("skip", stage, i, len(selected), reason)
+                    outcomes[stage.key] = StageOutcome(stage.key, "skipped", 0.0, stage.output_dir, reason)
+                    done.add(stage.key)
+                    continue
+                reason = "--force" if force else reason
+                event("start", stage, i, len(selected), reason)
+                fut = client.submit(_remote_execute, stage, h_in, key=f"cyclecli-{stage.key}-{h_in[:16]}",
+                                    pure=False, retries=0)
+                running[fut] = (stage, h_in, time.perf_counter(), reason)
+            if not running:
+                if waiting:  # pragma: no cover - a dependency cycle cannot be built by build_stages
+                    raise RuntimeError(f"stages waiting for each other: {[s.key for s in waiting]}")
+                break
+            finished = wait(list(running), return_when="FIRST_COMPLETED").done
+            for fut in finished:
+                stage, h_in, t0, reason = running.pop(fut)
+                fut.result()  # a failed stage raises here, as it would serially
+                wall = time.perf_counter() - t0
+                _record(state, state_path, stage, h_in, wall)
+                logger.info("%s: done in %.1f s", stage.key, wall)
+                event("done", stage, index[stage.key], len(selected), f"{wall:.1f} s")
+                outcomes[stage.key] = StageOutcome(stage.key, "ran", wall, stage.output_dir, reason)
+                done.add(stage.key)
+    finally:
+        for fut in running:
+            fut.cancel()
+    return [outcomes[s.key] for s in selected if s.key in outcomes]
+
+
+def _record(state, state_path, stage, h_in, wall):
+    h_out, _ = tree_hash([stage.output_dir])
+    state["stages"][stage.key] = {
+        "input_hash": h_in, "output_hash": h_out, "wall_time_s": round(wall, 3),
+        "finished_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "cyclecli_version": __version__, "output_dir": str(stage.output_dir)}
+    write_text_atomic(state_path, json.dumps(state, indent=2, sort_keys=True) + "\n")

@@ -35,8 +35,11 @@ from pathlib import Path
 from cyclecli.config import from_mapping, load_toml
 from cyclecli.errors import UserInputError
 
-STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "optimize", "report")
+STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "optimize", "report", "study")
 """Stage names in execution order."""
+
+PIPELINE_ONLY_STAGES = ("study",)
+"""Stages that run pipeline functions rather than a ``cyclecli`` command (no command options)."""
 
 STAGE_COMMANDS = {
     "sample_data": "sample-data",
@@ -118,15 +121,20 @@ class OptimizeStage:
     Attributes
     ----------
     criteria : tuple of str
-        ``"J1"``..``"J7"`` or paths (relative to the pipeline file, ending in ``.toml``) of user-defined criteria.
+        ``"J1"``..``"J7"``, ``"JNEG"``, ``"J4EMG"`` or paths (relative to the pipeline file, ending in
+        ``.toml``) of user-defined criteria.
     targets : str
         Targets folder, relative to the pipeline file. Empty: the ``inverse_dynamics`` stage's output.
+    seeds : tuple of int
+        Empty: one run per criterion (seed from the ``seed`` option), in ``optimize/<criterion>/``. Otherwise one
+        run per criterion and seed, in ``optimize/<criterion>_s<seed>/`` (the ``seed`` option is then refused).
     options : dict
-        Options of ``cyclecli optimize`` (budget, seed, workers, schedule...), shared by all criteria.
+        Options of ``cyclecli optimize`` (budget, workers, schedule...), shared by all criteria.
     """
 
     criteria: tuple[str, ...]
     targets: str = ""
+    seeds: tuple[int, ...] = ()
     options: dict = dataclasses.field(default_factory=dict)
 
 
@@ -149,12 +157,90 @@ class ReportStage:
     options: dict = dataclasses.field(default_factory=dict)
 
 
+@dataclasses.dataclass(frozen=True)
+class InitialStateSpec:
+    """One initial state of the initial-state sensitivity analysis (NH98, Methods: "the simulation results were
+    insensitive to the initial state"); unset values are those of :func:`cyclecli.model.simulate.initial_state`.
+
+    Attributes
+    ----------
+    name : str
+    cadence_rpm : float, optional
+        Initial crank speed (sets the initial musculotendon velocities).
+    pedal_angle_offset_deg : float
+        Offset of the initial pedal angles (sets the initial musculotendon lengths).
+    activation : float, optional
+        Initial activation of every muscle (default: the excitations at the start).
+    fiber_length_scale : float
+        Factor on the equilibrium initial fibre lengths (a state off the fibre-tendon equilibrium).
+    """
+
+    name: str
+    cadence_rpm: float | None = None
+    pedal_angle_offset_deg: float = 0.0
+    activation: float | None = None
+    fiber_length_scale: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyStage:
+    """``[study]``: the robustness checks and post-hoc analyses of NH98 (Results and Discussion).
+
+    Adds optimisation runs to the ``optimize`` stage (each its own up-to-date unit, with the first seed of
+    ``[optimize] seeds``) and two stages of its own: ``study.initial_state`` and ``study.report``.
+
+    Attributes
+    ----------
+    start_points : tuple of str
+        Excitation TOML files (relative to the pipeline file): ``start_point_criterion`` re-optimised from each
+        (runs ``<C>_start<k>``); NH98: "the initial controls had no influence on the resulting rms errors".
+    start_point_criterion : str
+    peak_force_scales : tuple of float
+        Factors on every actuator's peak isometric force (NH98: 0.9 and 1.1); ``peak_force_criteria``
+        re-optimised with each (runs ``<C>_fmax<100 x factor>``).
+    peak_force_criteria : tuple of str
+    emg_window_sd : float
+        > 0: ``emg_window_criterion`` started at the mean EMG timing and confined to +- this many SD of it per
+        group (NH98 Discussion: 2; run ``<C>_emgwindow``). 0: no such run.
+    emg_window_criterion : str
+    initial_states : tuple of InitialStateSpec
+        Initial states for ``study.initial_state``: the optimum excitations of ``reference_criterion`` are
+        simulated from each and from the default state; the largest difference of the 4th-revolution curves is
+        reported. Empty: no such stage.
+    reference_criterion : str
+        Criterion whose optimum the initial-state analysis uses.
+    negative_work_criteria : tuple of str
+        Criteria of the negative-muscle-work table (NH98 Discussion: J6 and J7).
+    negative_work_highlight : tuple of str
+        Muscles singled out in that table (NH98: BFsh and PSOAS, "iliopsoas").
+    figure3_criteria : tuple of str
+        Criteria drawn in the study's Figure 3 (any of the runs); empty: all of ``[optimize] criteria``.
+    figure45_criteria : tuple of str
+        Criteria of the study's Figures 4 and 5 (NH98: J6, J7 and the post-hoc criterion).
+    """
+
+    start_points: tuple[str, ...] = ()
+    start_point_criterion: str = "J7"
+    peak_force_scales: tuple[float, ...] = ()
+    peak_force_criteria: tuple[str, ...] = ("J6", "J7")
+    emg_window_sd: float = 0.0
+    emg_window_criterion: str = "J6"
+    initial_states: tuple[InitialStateSpec, ...] = ()
+    reference_criterion: str = "J7"
+    negative_work_criteria: tuple[str, ...] = ("J6", "J7")
+    negative_work_highlight: tuple[str, ...] = ("BFsh", "PSOAS")
+    figure3_criteria: tuple[str, ...] = ()
+    figure45_criteria: tuple[str, ...] = ("J6", "J7", "JNEG")
+    options: dict = dataclasses.field(default_factory=dict)
+
+
 STAGE_TYPES = {
     "sample_data": SampleDataStage,
     "process": ProcessStage,
     "inverse_dynamics": InverseDynamicsStage,
     "optimize": OptimizeStage,
     "report": ReportStage,
+    "study": StudyStage,
 }
 
 RESERVED_OPTIONS = {
@@ -163,6 +249,7 @@ RESERVED_OPTIONS = {
     "inverse_dynamics": {"out", "emg_timing", "processed"},
     "optimize": {"out", "targets", "criterion", "resume", "force"},
     "report": {"out", "targets", "result_dirs", "results"},
+    "study": set(),
 }
 """Command options the pipeline sets itself; a stage table may not set them."""
 
@@ -242,8 +329,13 @@ def load_pipeline(path, /) -> Pipeline:
         if "options" in options:
             raise UserInputError("write command options directly in the stage table, not under 'options'",
                                  path=path, key=f"{name}.options")
+        if name in PIPELINE_ONLY_STAGES and options:
+            allowed = sorted(structural)
+            raise UserInputError(f"unknown key; keys of [{name}]: {', '.join(allowed)}", path=path,
+                                 key=f"{name}.{next(iter(options))}")
         stage = from_mapping(cls, fixed, source=path, section=name)
-        validate_options(name, options, source=path)
+        if name not in PIPELINE_ONLY_STAGES:
+            validate_options(name, options, source=path)
         stages[name] = dataclasses.replace(stage, options=dict(options))
     if "optimize" in stages:
         crits = stages["optimize"].criteria
@@ -259,7 +351,49 @@ def load_pipeline(path, /) -> Pipeline:
         if len(set(labels)) != len(labels):
             raise UserInputError(f"criteria must be distinct, found {list(crits)}", path=path,
                                  key="optimize.criteria")
+        seeds = stages["optimize"].seeds
+        if seeds and "seed" in stages["optimize"].options:
+            raise UserInputError("give either 'seed' or 'seeds', not both", path=path, key="optimize.seed")
+        if len(set(seeds)) != len(seeds):
+            raise UserInputError(f"seeds must be distinct, found {list(seeds)}", path=path, key="optimize.seeds")
+    if "study" in stages:
+        _check_study(stages, path)
     return Pipeline(path=path, info=info, stages=stages)
+
+
+def _check_study(stages: dict, path: Path) -> None:
+    from cyclecli.optimize.criteria import NAMED_CRITERIA
+
+    st = stages["study"]
+    if "optimize" not in stages:
+        raise UserInputError("the [study] stage needs an [optimize] stage", path=path, key="study")
+    crits = set(stages["optimize"].criteria)
+    for key in ("start_point_criterion", "emg_window_criterion", "reference_criterion"):
+        c = getattr(st, key)
+        if c not in NAMED_CRITERIA:
+            raise UserInputError(f"unknown criterion {c!r}; expected one of {', '.join(NAMED_CRITERIA)}",
+                                 path=path, key=f"study.{key}")
+    for key in ("peak_force_criteria",):
+        for c in getattr(st, key):
+            if c not in NAMED_CRITERIA:
+                raise UserInputError(f"unknown criterion {c!r}", path=path, key=f"study.{key}")
+    for key in ("negative_work_criteria", "figure3_criteria", "figure45_criteria"):
+        for c in getattr(st, key):
+            if c not in crits:
+                raise UserInputError(f"criterion {c!r} is not in [optimize] criteria", path=path, key=f"study.{key}")
+    if st.initial_states and st.reference_criterion not in crits:
+        raise UserInputError(f"reference_criterion {st.reference_criterion!r} is not in [optimize] criteria",
+                             path=path, key="study.reference_criterion")
+    for f in st.peak_force_scales:
+        if not 0.5 <= f <= 2.0 or f == 1.0:
+            raise UserInputError(f"expected factors in [0.5, 2] other than 1, found {f!r}", path=path,
+                                 key="study.peak_force_scales")
+    if not st.emg_window_sd >= 0:
+        raise UserInputError("expected a number >= 0", path=path, key="study.emg_window_sd")
+    names = [s.name for s in st.initial_states]
+    if len(set(names)) != len(names) or "default" in names:
+        raise UserInputError("initial state names must be distinct and not 'default'", path=path,
+                             key="study.initial_states")
 
 
 def criterion_label(criterion: str, /) -> str:

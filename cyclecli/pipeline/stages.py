@@ -17,7 +17,10 @@ Output layout (inside the pipeline's ``output_dir``)::
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import glob
+import json
 import logging
 from pathlib import Path
 
@@ -209,6 +212,7 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         targets_dir = folder["inverse_dynamics"]
 
     result_dirs = []
+    runs: list[OptimizeRun] = []
     if "optimize" in st:
         cfg = st["optimize"]
         if cfg.targets:
@@ -220,27 +224,32 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         else:
             raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
                                  key="optimize.targets")
-        args = options_to_args("optimize", cfg.options, base_dir=pipeline.base_dir)
-        for crit in cfg.criteria:
-            label = criterion_label(crit)
-            inputs = [tdir, *_option_inputs(pipeline, "optimize")]
-            crit_arg = crit
-            if crit.endswith(".toml"):
-                crit_path = existing(crit, "optimize.criteria")
+        runs = optimize_runs(pipeline)
+        base_options = {k: v for k, v in cfg.options.items() if k != "config"}
+        base_config = _option_inputs(pipeline, "optimize")
+        for run in runs:
+            inputs = [tdir, *base_config]
+            crit_arg = run.criterion
+            if run.criterion.endswith(".toml"):
+                crit_path = existing(run.criterion, "optimize.criteria")
                 inputs.append(crit_path)
                 crit_arg = str(crit_path)
+            if "initial" in run.overrides:
+                inputs.append(Path(run.overrides["initial"]))
+            args = options_to_args("optimize", base_options, base_dir=pipeline.base_dir)
+            if run.seed is not None:
+                args += ["--seed", str(run.seed)]
+            config_file = base_config[0] if base_config else None
 
-            def run_optimize(d, resume, a=args, c=crit_arg, t=tdir):
-                # an interrupted stage's folder is continued if it holds a checkpoint (a fresh one is empty)
-                res = ["--resume", "auto"] if resume else []
-                invoke_command("optimize", ["--targets", str(t), "--criterion", c, *a, *res, "--out", str(d)],
-                               source=src)
+            run_optimize = functools.partial(_run_optimize, src, tuple(args), crit_arg, tdir, dict(run.overrides),
+                                             config_file)
 
-            odir = folder["optimize"] / label
+            odir = folder["optimize"] / run.label
             result_dirs.append(odir)
-            stages.append(Stage(key=f"optimize.{label}", inputs=tuple(inputs),
-                                parameters={"criterion": crit, "options": cfg.options}, output_dir=odir,
-                                execute=run_optimize, produced_by=produced))
+            stages.append(Stage(key=f"optimize.{run.label}", inputs=tuple(inputs),
+                                parameters={"criterion": run.criterion, "options": cfg.options, "seed": run.seed,
+                                            "overrides": run.overrides},
+                                output_dir=odir, execute=run_optimize, produced_by=produced))
 
     if "report" in st:
         cfg = st["report"]
@@ -248,7 +257,8 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         if cfg.results:
             rdirs = [existing(r, "report.results") for r in cfg.results]
         elif result_dirs:
-            rdirs = result_dirs
+            # one folder per criterion (the report keys its columns by criterion): the first seed's
+            rdirs = [folder["optimize"] / r.label for r in runs if r.role == "main" and r.first_seed]
             produced.update({r: f"optimize.{r.name}" for r in rdirs})
         else:
             raise UserInputError("no input: set 'results' or add an [optimize] stage", path=src,
@@ -269,16 +279,207 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         stages.append(Stage(key="report", inputs=(*rdirs, tdir, *_option_inputs(pipeline, "report")),
                             parameters={"options": cfg.options},
                             output_dir=folder["report"], execute=run_report, produced_by=produced))
+
+    if "study" in st:
+        stages += _study_stages(pipeline, runs, folder, targets_dir)
     return stages
 
 
+RUN_CONFIG_NAME = "run_config.toml"
+"""Configuration written into a run's folder when the pipeline varies it (start point, peak force, bounds)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeRun:
+    """One optimisation of the pipeline: folder ``optimize/<label>/``.
+
+    Attributes
+    ----------
+    label : str
+    criterion : str
+    seed : int or None
+        None: the ``seed`` option (or the command's default).
+    role : str
+        ``main`` (criteria x seeds), ``start_point``, ``peak_force`` or ``emg_window``.
+    overrides : dict
+        Keys of the optimize configuration set for this run (``initial``, ``peak_force_scale``,
+        ``problem.emg_window_sd``).
+    first_seed : bool
+        A main run with the first seed (the one the report and the sensitivity analyses compare with).
+    detail : object
+        The varied value (start-point file, force factor, SD window).
+    """
+
+    label: str
+    criterion: str
+    seed: int | None
+    role: str = "main"
+    overrides: dict = dataclasses.field(default_factory=dict)
+    first_seed: bool = True
+    detail: object = None
+
+
+def optimize_runs(pipeline: Pipeline, /) -> list[OptimizeRun]:
+    """Every optimisation of the pipeline: ``[optimize] criteria x seeds``, then the ``[study]`` runs."""
+    cfg = pipeline.stages["optimize"]
+    runs = []
+    seeds = list(cfg.seeds) or [None]
+    for crit in cfg.criteria:
+        label = criterion_label(crit)
+        for k, seed in enumerate(seeds):
+            runs.append(OptimizeRun(label if not cfg.seeds else f"{label}_s{seed}", crit, seed, first_seed=k == 0))
+    study = pipeline.stages.get("study")
+    if study is None:
+        return runs
+    s0 = seeds[0]
+    for k, sp in enumerate(study.start_points, start=1):
+        path = pipeline.resolve(sp)
+        if not path.is_file():
+            raise UserInputError(f"start-point excitations not found: {path}", path=pipeline.path,
+                                 key="study.start_points")
+        runs.append(OptimizeRun(f"{study.start_point_criterion}_start{k}", study.start_point_criterion, s0,
+                                "start_point", {"initial": str(path)}, detail=sp))
+    for f in study.peak_force_scales:
+        for c in study.peak_force_criteria:
+            runs.append(OptimizeRun(f"{c}_fmax{round(100 * f):03d}", c, s0, "peak_force",
+                                    {"peak_force_scale": float(f)}, detail=float(f)))
+    if study.emg_window_sd > 0:
+        c = study.emg_window_criterion
+        runs.append(OptimizeRun(f"{c}_emgwindow", c, s0, "emg_window",
+                                {"problem.emg_window_sd": float(study.emg_window_sd)},
+                                detail=float(study.emg_window_sd)))
+    labels = [r.label for r in runs]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise UserInputError(f"two optimisations would write optimize/{dup[0]}/", path=pipeline.path, key="study")
+    return runs
+
+
+def write_run_config(path: Path, /, *, base, overrides: dict) -> Path:
+    """The optimize configuration of one run: ``base`` (a config TOML or None) with ``overrides`` applied.
+
+    Relative file paths of ``base`` (``model``, ``initial``) are made absolute, so the written file works from
+    the run's folder. Dotted override keys address a table (``problem.emg_window_sd``).
+    """
+    from cyclecli.config import load_toml
+    from cyclecli.io.atomic import write_text_atomic
+
+    raw = load_toml(base) if base is not None else {}
+    for key in ("model", "initial"):
+        if raw.get(key):
+            p = Path(raw[key])
+            raw[key] = str(p if p.is_absolute() else (Path(base).parent / p).resolve())
+    for key, value in overrides.items():
+        *tables, leaf = key.split(".")
+        d = raw
+        for t in tables:
+            d = d.setdefault(t, {})
+        d[leaf] = value
+    return write_text_atomic(path, "# written by cyclecli run: the optimize configuration of this run\n"
+                                   + _toml_text(raw))
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def _toml_text(raw: dict) -> str:
+    flat = [f"{k} = {_toml_value(v)}" for k, v in raw.items() if not isinstance(v, dict)]
+    out = "\n".join(flat) + ("\n" if flat else "")
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            out += f"\n[{k}]\n" + "".join(f"{kk} = {_toml_value(vv)}\n" for kk, vv in v.items())
+    return out
+
+
+def _study_stages(pipeline: Pipeline, runs, folder, targets_dir) -> list[Stage]:
+    """``study.initial_state`` and ``study.report`` (see :mod:`cyclecli.pipeline.analyses`)."""
+    from cyclecli.pipeline import analyses
+
+    study = pipeline.stages["study"]
+    src = pipeline.path
+    out = pipeline.output_dir / "study"
+    stages = []
+    if targets_dir is None:
+        raise UserInputError("the [study] stage needs an [inverse_dynamics] stage (its targets)", path=src,
+                             key="study")
+    run_dir = {r.label: folder["optimize"] / r.label for r in runs}
+    main = {r.criterion: run_dir[r.label] for r in runs if r.role == "main" and r.first_seed}
+    produced = {d: f"optimize.{label}" for label, d in run_dir.items()}
+    init_dir = None
+    if study.initial_states:
+        ref = main[study.reference_criterion]
+        specs = tuple(dataclasses.asdict(s) for s in study.initial_states)
+        init_dir = out / "initial_state"
+        stages.append(Stage(key="study.initial_state", inputs=(ref,), parameters={"initial_states": list(specs)},
+                            output_dir=init_dir, produced_by={ref: produced[ref]},
+                            execute=functools.partial(_initial_state, ref, specs)))
+    plan = analyses.StudyPlan(
+        main={r.label: (r.criterion, r.seed, str(run_dir[r.label])) for r in runs if r.role == "main"},
+        start_points={r.label: (str(r.detail), str(run_dir[r.label])) for r in runs if r.role == "start_point"},
+        start_point_criterion=study.start_point_criterion,
+        peak_force={r.label: (r.criterion, float(r.detail), str(run_dir[r.label])) for r in runs
+                    if r.role == "peak_force"},
+        emg_window={r.label: (r.criterion, float(r.detail), str(run_dir[r.label])) for r in runs
+                    if r.role == "emg_window"},
+        initial_state=str(init_dir) if init_dir is not None else "",
+        negative_work_criteria=tuple(study.negative_work_criteria),
+        negative_work_highlight=tuple(study.negative_work_highlight),
+        figure3_criteria=tuple(study.figure3_criteria or pipeline.stages["optimize"].criteria),
+        figure45_criteria=tuple(study.figure45_criteria))
+    inputs = (*run_dir.values(), targets_dir, *((init_dir,) if init_dir is not None else ()))
+    prod = dict(produced)
+    prod[targets_dir] = "inverse_dynamics"
+    if init_dir is not None:
+        prod[init_dir] = "study.initial_state"
+    stages.append(Stage(key="study.report", inputs=inputs, parameters={"plan": dataclasses.asdict(plan)},
+                        output_dir=out / "report", produced_by=prod,
+                        execute=functools.partial(_study_report, plan, targets_dir)))
+    return stages
+
+
+def _run_optimize(src, args, criterion, targets_dir, overrides, config_file, d, resume):
+    """Execute one optimisation stage (module level: a Dask task pickles it by reference)."""
+    conf = []
+    if overrides:
+        conf = ["--config", str(write_run_config(d / RUN_CONFIG_NAME, base=config_file, overrides=overrides))]
+    elif config_file is not None:
+        conf = ["--config", str(config_file)]
+    # an interrupted stage's folder is continued if it holds a checkpoint (a fresh one is empty)
+    res = ["--resume", "auto"] if resume else []
+    invoke_command("optimize", ["--targets", str(targets_dir), "--criterion", criterion, *args, *conf, *res,
+                                "--out", str(d)], source=src)
+
+
+def _initial_state(result_dir, specs, out_dir, resume):
+    from cyclecli.pipeline.analyses import initial_state_analysis
+
+    initial_state_analysis(result_dir, specs, out_dir)
+
+
+def _study_report(plan, targets_dir, out_dir, resume):
+    from cyclecli.pipeline.analyses import study_report
+
+    study_report(plan, targets_dir, out_dir)
+
+
 def run_pipeline(pipeline: Pipeline, /, *, force: bool = False, only: str | None = None,
-                 on_event=None, dry_run: bool = False) -> list[StageOutcome]:
+                 on_event=None, dry_run: bool = False, scheduler: str | None = None,
+                 local_workers: int | None = None) -> list[StageOutcome]:
     """Run a loaded pipeline (see :func:`cyclecli.pipeline.runner.run_stages` for ``force``, ``only``,
-    ``on_event``, ``dry_run``); the state file is ``<output_dir>/pipeline_state.json``.
+    ``on_event``, ``dry_run``, ``scheduler``, ``local_workers``); the state file is
+    ``<output_dir>/pipeline_state.json``.
     """
     stages = build_stages(pipeline)
     if not dry_run:
         pipeline.output_dir.mkdir(parents=True, exist_ok=True)
     return run_stages(stages, state_path=pipeline.output_dir / STATE_FILE_NAME, force=force, only=only,
-                      on_event=on_event, dry_run=dry_run)
+                      on_event=on_event, dry_run=dry_run, scheduler=scheduler, local_workers=local_workers)
