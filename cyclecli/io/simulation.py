@@ -11,8 +11,9 @@ Output folder::
                               (pedal_force_x_N, pedal_force_y_N, pedal_angle_deg, crank_torque_Nm,
                               ankle_moment_Nm, knee_moment_Nm, hip_moment_Nm; right leg), joint angles, and per
                               muscle force_<m>_N, fiber_length_<m>_m, fiber_velocity_<m>_m_s, activation_<m>,
-                              excitation_<m>, power_<m>_W
-    muscle_work.csv           muscle,positive_work_J,negative_work_J over the last revolution
+                              excitation_<m>, power_<m>_W (musculotendon), fiber_power_<m>_W (fibre)
+    muscle_work.csv           muscle,positive_work_J,negative_work_J: fibre work over the last revolution
+                              (cyclecli.model.work, the package's one rule)
     revolutions.csv           revolution,cadence_rpm,mean_power_W
     energetics.json           power and steady state of the last revolution
                               (:func:`cyclecli.model.energetics.revolution_energetics`): mean cadence, crank power,
@@ -43,7 +44,8 @@ SCHEMA_VERSION = 1
 
 _PER_MUSCLE = (("muscle_force_N", "force_{}_N"), ("fiber_length_m", "fiber_length_{}_m"),
                ("fiber_velocity_m_s", "fiber_velocity_{}_m_s"), ("activation", "activation_{}"),
-               ("excitation", "excitation_{}"), ("muscle_power_W", "power_{}_W"))
+               ("excitation", "excitation_{}"), ("muscle_power_W", "power_{}_W"),
+               ("fiber_power_W", "fiber_power_{}_W"))
 
 
 def history_frame(result, /) -> pd.DataFrame:

@@ -213,6 +213,7 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
 
     result_dirs = []
     runs: list[OptimizeRun] = []
+    opt_targets, opt_produced = None, {}
     if "optimize" in st:
         cfg = st["optimize"]
         if cfg.targets:
@@ -225,6 +226,7 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
             raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
                                  key="optimize.targets")
         runs = optimize_runs(pipeline)
+        opt_targets, opt_produced = tdir, dict(produced)
         base_options = {k: v for k, v in cfg.options.items() if k != "config"}
         base_config = _option_inputs(pipeline, "optimize")
         for run in runs:
@@ -281,7 +283,7 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
                             output_dir=folder["report"], execute=run_report, produced_by=produced))
 
     if "study" in st:
-        stages += _study_stages(pipeline, runs, folder, targets_dir)
+        stages += _study_stages(pipeline, runs, folder, opt_targets, opt_produced)
     return stages
 
 
@@ -400,17 +402,13 @@ def _toml_text(raw: dict) -> str:
     return out
 
 
-def _study_stages(pipeline: Pipeline, runs, folder, targets_dir) -> list[Stage]:
+def _study_stages(pipeline: Pipeline, runs, folder, targets_dir, targets_produced) -> list[Stage]:
     """``study.initial_state`` and ``study.report`` (see :mod:`cyclecli.pipeline.analyses`)."""
     from cyclecli.pipeline import analyses
 
     study = pipeline.stages["study"]
-    src = pipeline.path
     out = pipeline.output_dir / "study"
     stages = []
-    if targets_dir is None:
-        raise UserInputError("the [study] stage needs an [inverse_dynamics] stage (its targets)", path=src,
-                             key="study")
     run_dir = {r.label: folder["optimize"] / r.label for r in runs}
     main = {r.criterion: run_dir[r.label] for r in runs if r.role == "main" and r.first_seed}
     produced = {d: f"optimize.{label}" for label, d in run_dir.items()}
@@ -436,8 +434,7 @@ def _study_stages(pipeline: Pipeline, runs, folder, targets_dir) -> list[Stage]:
         figure3_criteria=tuple(study.figure3_criteria or pipeline.stages["optimize"].criteria),
         figure45_criteria=tuple(study.figure45_criteria))
     inputs = (*run_dir.values(), targets_dir, *((init_dir,) if init_dir is not None else ()))
-    prod = dict(produced)
-    prod[targets_dir] = "inverse_dynamics"
+    prod = {**produced, **targets_produced}
     if init_dir is not None:
         prod[init_dir] = "study.initial_state"
     stages.append(Stage(key="study.report", inputs=inputs, parameters={"plan": dataclasses.asdict(plan)},
