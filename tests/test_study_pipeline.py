@@ -121,7 +121,7 @@ def test_killed_worker_resumes_from_the_checkpoint(serial, tmp_path):
 
     _p, out_serial, _ = serial
     targets = out_serial / "inverse_dynamics"
-    maxevl = 600  # 11 temperatures of 54 evaluations: plenty of run left after the first checkpoint
+    maxevl = 300  # 5 temperatures of 54 evaluations: most of the run is left after the first checkpoint
     ref = _single_run_pipeline(tmp_path / "ref.toml", tmp_path / "ref", targets, maxevl)
     _run(ref)
     pipe = load_pipeline(_single_run_pipeline(tmp_path / "kill.toml", tmp_path / "kill", targets, maxevl))

@@ -58,6 +58,8 @@ class StudyPlan:
     initial_state : str
         Folder of ``study.initial_state`` ("" if none).
     negative_work_criteria, negative_work_highlight, figure3_criteria, figure45_criteria : tuple of str
+    formats : tuple of str
+        Figure formats.
     """
 
     main: dict
@@ -70,6 +72,7 @@ class StudyPlan:
     negative_work_highlight: tuple
     figure3_criteria: tuple
     figure45_criteria: tuple
+    formats: tuple = ("png", "pdf")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -375,7 +378,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
                              (figures.figure5_magnitudes, "figure5_excitation_magnitudes", f45)):
         if not chosen:
             continue
-        _paths, caption = fn(targets, chosen, out / stem)
+        _paths, caption = fn(targets, chosen, out / stem, formats=plan.formats)
         md += [f"![{stem}]({stem}.png)", "", caption, ""]
     write_text_atomic(out / "study.json", json.dumps(_json_safe(record), indent=2, allow_nan=False) + "\n")
     return write_text_atomic(out / "report.md", "\n".join(md))

@@ -217,6 +217,8 @@ class StudyStage:
         Criteria drawn in the study's Figure 3 (any of the runs); empty: all of ``[optimize] criteria``.
     figure45_criteria : tuple of str
         Criteria of the study's Figures 4 and 5 (NH98: J6, J7 and the post-hoc criterion).
+    formats : tuple of str
+        Figure formats (``png``, ``pdf``).
     """
 
     start_points: tuple[str, ...] = ()
@@ -231,6 +233,7 @@ class StudyStage:
     negative_work_highlight: tuple[str, ...] = ("BFsh", "PSOAS")
     figure3_criteria: tuple[str, ...] = ()
     figure45_criteria: tuple[str, ...] = ("J6", "J7", "JNEG")
+    formats: tuple[str, ...] = ("png", "pdf")
     options: dict = dataclasses.field(default_factory=dict)
 
 
@@ -388,6 +391,10 @@ def _check_study(stages: dict, path: Path) -> None:
         if not 0.5 <= f <= 2.0 or f == 1.0:
             raise UserInputError(f"expected factors in [0.5, 2] other than 1, found {f!r}", path=path,
                                  key="study.peak_force_scales")
+    bad = [f for f in st.formats if f not in ("png", "pdf")]
+    if bad or not st.formats:
+        raise UserInputError(f"expected formats among png, pdf, found {list(st.formats)}", path=path,
+                             key="study.formats")
     if not st.emg_window_sd >= 0:
         raise UserInputError("expected a number >= 0", path=path, key="study.emg_window_sd")
     names = [s.name for s in st.initial_states]

@@ -432,7 +432,7 @@ def _study_stages(pipeline: Pipeline, runs, folder, targets_dir, targets_produce
         negative_work_criteria=tuple(study.negative_work_criteria),
         negative_work_highlight=tuple(study.negative_work_highlight),
         figure3_criteria=tuple(study.figure3_criteria or pipeline.stages["optimize"].criteria),
-        figure45_criteria=tuple(study.figure45_criteria))
+        figure45_criteria=tuple(study.figure45_criteria), formats=tuple(study.formats))
     inputs = (*run_dir.values(), targets_dir, *((init_dir,) if init_dir is not None else ()))
     prod = {**produced, **targets_produced}
     if init_dir is not None:
