@@ -354,14 +354,16 @@ LOCAL_SCHEDULER = "local"
 """``scheduler`` value that starts a :class:`distributed.LocalCluster` on this machine."""
 
 
-def _remote_execute(stage: Stage, h_in: str) -> str:
-    """What a Dask task runs: the stage, into its partial folder, swapped in on success (as serially).
+def _remote_execute(stage: Stage, h_in: str) -> float:
+    """What a Dask task runs: the stage, into its partial folder, swapped in on success (as serially); returns
+    its wall time on the worker (s), without the time it waited for a worker.
 
     A task re-run after its worker died finds the partial folder with the same input hash and resumes it (an
     optimisation continues from its checkpoint).
     """
+    t0 = time.perf_counter()
     _execute_atomically(stage, h_in)
-    return stage.key
+    return time.perf_counter() - t0
 
 
 @contextlib.contextmanager
@@ -444,9 +446,8 @@ def _run_selected_dask(selected, state, state_path, force, on_event, client):
                 break
             finished = wait(list(running), return_when="FIRST_COMPLETED").done
             for fut in finished:
-                stage, h_in, t0, reason = running.pop(fut)
-                fut.result()  # a failed stage raises here, as it would serially
-                wall = time.perf_counter() - t0
+                stage, h_in, _t0, reason = running.pop(fut)
+                wall = float(fut.result())  # a failed stage raises here, as it would serially
                 _record(state, state_path, stage, h_in, wall)
                 logger.info("%s: done in %.1f s", stage.key, wall)
                 event("done", stage, index[stage.key], len(selected), f"{wall:.1f} s")
