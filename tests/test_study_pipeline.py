@@ -1,5 +1,6 @@
 """The study pipeline (issue 12) end to end: the CI variant serially and on a Dask LocalCluster (identical result
-values), and an optimisation whose Dask worker is killed mid-run resuming from its checkpoint.
+values), and an optimisation whose Dask worker is killed mid-run resuming from its checkpoint. The Dask tests
+need ``pip install 'cyclecli[dask]'`` (CI installs it) and are skipped without it.
 
 The shipped ``pipelines/neptune_hull_1998_ci.toml`` is used with its paths redirected into a temporary folder.
 """
@@ -18,8 +19,6 @@ from click.testing import CliRunner
 from conftest import PROJECT_ROOT
 
 from cyclecli.cli.main import cli
-
-distributed = pytest.importorskip("distributed")
 
 PIPELINES = PROJECT_ROOT / "pipelines"
 
@@ -95,6 +94,7 @@ def test_ci_study_runs_every_analysis_serially(serial):
 
 
 def test_local_cluster_gives_the_serial_results(serial, tmp_path):
+    pytest.importorskip("distributed")
     _p, out_serial, _ = serial
     p = _redirect("neptune_hull_1998_ci.toml", tmp_path / "out", tmp_path / "ci.toml")
     output = _run(p, "--scheduler", "local", "--local-workers", "2")
@@ -116,6 +116,7 @@ def _single_run_pipeline(path, out, targets, maxevl):
 
 
 def test_killed_worker_resumes_from_the_checkpoint(serial, tmp_path):
+    distributed = pytest.importorskip("distributed")
     from cyclecli.pipeline.schema import load_pipeline
     from cyclecli.pipeline.stages import run_pipeline
 
