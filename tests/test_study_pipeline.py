@@ -71,8 +71,9 @@ def test_ci_study_runs_every_analysis_serially(serial):
         assert (rep / name).stat().st_size > 0, name
     record = json.loads((rep / "study.json").read_text())
     # two seeds per criterion; the paper's Table 2 beside J1..J7 only
-    assert record["table2"]["J7"]["total"]["n_seeds"] == 2
-    assert record["table2"]["J7"]["total"]["paper"] == 66.3 and record["table2"]["JNEG"]["total"]["paper"] is None
+    assert record["table2_pct_of_range"]["J7"]["total"]["n_seeds"] == 2
+    t2 = record["table2_pct_of_range"]
+    assert t2["J7"]["total"]["paper"] == 66.3 and t2["JNEG"]["total"]["paper"] is None
     assert set(record["ranking"]["measured"]) == {"J4", "J6", "J7"}
     # negative work: fibre work <= 0 for every actuator of J6 and J7, BFsh among them
     for c in ("J6", "J7"):
@@ -128,7 +129,7 @@ def test_killed_worker_resumes_from_the_checkpoint(serial, tmp_path):
     pipe = load_pipeline(_single_run_pipeline(tmp_path / "kill.toml", tmp_path / "kill", targets, maxevl))
     checkpoint = tmp_path / "kill" / "optimize" / "J6.partial" / "checkpoint.json"
 
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                                        env={"NUMBA_NUM_THREADS": "1"})
     client = distributed.Client(cluster)
     errors, killed = [], []

@@ -32,9 +32,6 @@ from cyclecli.io.atomic import write_text_atomic
 
 logger = logging.getLogger(__name__)
 
-PAPER_TABLE2_FILE = Path(__file__).resolve().parents[1] / "data" / "table2_neptune_hull_1998.csv"
-"""Table 2 of NH98, transcribed (rows as ``rms_errors.csv``, columns J1..J7)."""
-
 PAPER_RANKING_NOTE = ("NH98 (Results, Table 2): J4, J6 and J7 lowest and close (71.0, 66.9, 66.3); the other "
                       "criteria 20-60 % above J6; J7's EMG timing error below J6's (10.1 vs 13.4 deg) with a small "
                       "rise in the mechanical errors.")
@@ -177,18 +174,20 @@ def _result_json(folder: Path) -> dict:
 # ----------------------------------------------------------------------------------------------------------
 
 def paper_table2() -> dict:
-    """NH98 Table 2: row -> {criterion: value} (:data:`PAPER_TABLE2_FILE`)."""
-    lines = [ln for ln in PAPER_TABLE2_FILE.read_text(encoding="utf-8").splitlines()
-             if ln.strip() and not ln.startswith("#")]
-    header = lines[0].split(",")[1:]
-    return {ln.split(",")[0]: dict(zip(header, map(float, ln.split(",")[1:]), strict=True)) for ln in lines[1:]}
+    """NH98 Table 2 (:func:`cyclecli.report.tables.read_paper_table2`): row -> {criterion: value}."""
+    from cyclecli.report.tables import read_paper_table2
+
+    t = read_paper_table2()
+    return {row: dict(zip(t.criteria, vals, strict=True)) for row, vals in t.values.items()}
 
 
-def _table(result, targets) -> dict:
-    from cyclecli.report.tables import TABLE2_ROWS, build_table2
+def _table(result, targets, form=None) -> dict:
+    """Table 2 rows and total of one result in ``form`` (default: the form set beside the paper's Table 2,
+    :data:`cyclecli.report.tables.PAPER_FORM`, % of the subjects' mean-curve range; docs/report.md says why).
+    """
+    from cyclecli.report.tables import PAPER_FORM, result_rms_forms
 
-    t = build_table2([result], targets)
-    return {row: float(t.values[row][0]) for row in TABLE2_ROWS}
+    return {k: float(v) for k, v in result_rms_forms(result, targets)[str(form or PAPER_FORM)].items()}
 
 
 def _mean_sd(values) -> tuple[float, float]:
@@ -221,7 +220,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
     """
     from cyclecli.report import figures
     from cyclecli.report.results import muscle_table, read_result, read_targets
-    from cyclecli.report.tables import ROW_LABELS, ROW_UNITS, TABLE2_ROWS
+    from cyclecli.report.tables import PHYSICAL_ROWS, ROW_LABELS, ROW_UNITS, TABLE2_ROWS
 
     out = Path(out_dir)
     targets = read_targets(targets_dir)
@@ -234,8 +233,8 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
         first.setdefault(crit, r)
     crits = list(by_crit)
     stats = {c: {row: _mean_sd([t[row] for _s, _r, t in by_crit[c]]) for row in TABLE2_ROWS} for c in crits}
-    record: dict = {"table2": {c: {row: {"mean": m, "sd": s, "n_seeds": len(by_crit[c]),
-                                         "paper": paper.get(row, {}).get(c)}
+    record: dict = {"table2_pct_of_range": {c: {row: {"mean": m, "sd": s, "n_seeds": len(by_crit[c]),
+                                                     "paper": paper.get(row, {}).get(c)}
                                    for row, (m, s) in stats[c].items()} for c in crits}}
 
     # --- Table 2, mean +- SD over seeds, beside the paper ---
@@ -243,23 +242,33 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
     for c in crits:
         for row, (m, s) in stats[c].items():
             p = paper.get(row, {}).get(c)
-            csv.append(f"{c},{row},{m!r},{s!r},{len(by_crit[c])},{ROW_UNITS.get(row, '')},"
-                       f"{'' if p is None else repr(p)}")
+            csv.append(f"{c},{row},{m!r},{s!r},{len(by_crit[c])},% of range,"
+                       f"{'' if p is None or not math.isfinite(p) else repr(p)}")
     write_text_atomic(out / "table2_seeds.csv", "\n".join(csv) + "\n")
     seeds_used = sorted({s for c in crits for s, _r, _t in by_crit[c]}, key=str)
     md = ["# Neptune & Hull (1998): the study", "",
           f"Targets: `{targets.folder}`. Seeds per criterion: {', '.join(map(str, seeds_used))}. Budget and schedule: "
           "see each run's `result.json` (`configuration`).", "",
           "## Table 2: RMS errors, mean ± SD over seeds (paper's value in brackets)", "",
+          "In percent of the subjects' mean-curve range (EMG timing: of 360 deg), the form set beside the paper's "
+          "Table 2 (docs/report.md); the physical form follows.", "",
           "| Quantity | " + " | ".join(crits) + " |", "|---|" + "---:|" * len(crits)]
     for row in TABLE2_ROWS:
-        unit = ROW_UNITS.get(row, "")
         cells = []
         for c in crits:
             p = paper.get(row, {}).get(c)
-            cells.append(_cell(*stats[c][row]) + ("" if p is None else f" ({p:.1f})"))
-        md.append(f"| {ROW_LABELS.get(row, row)}{f' ({unit})' if unit else ''} | " + " | ".join(cells) + " |")
+            cells.append(_cell(*stats[c][row]) + ("" if p is None or not math.isfinite(p) else f" ({p:.1f})"))
+        md.append(f"| {ROW_LABELS.get(row, row)} | " + " | ".join(cells) + " |")
+    phys = {c: {row: _mean_sd([_table(r, targets, "physical")[row] for _s, r, _t in by_crit[c]])
+                for row in PHYSICAL_ROWS} for c in crits}
+    md += ["", "Physical units (per-unit sub-totals):", "",
+           "| Quantity | " + " | ".join(crits) + " |", "|---|" + "---:|" * len(crits)]
+    for row in PHYSICAL_ROWS:
+        unit = ROW_UNITS.get(row, "")
+        md.append(f"| {ROW_LABELS.get(row, row)}{f' ({unit})' if unit else ''} | "
+                  + " | ".join(_cell(*phys[c][row]) for c in crits) + " |")
     md.append("")
+    record["table2_physical"] = {c: {row: {"mean": m, "sd": s} for row, (m, s) in phys[c].items()} for c in crits}
 
     # --- ranking ---
     md += ["## Ranking of the criteria (total RMS error)", ""]
@@ -299,7 +308,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
     if plan.peak_force:
         md += ["## Peak isometric force ±10 % (all actuators together)", "",
                "NH98: \"the simulations were insensitive to changes (± 10 percent) in the maximum isometric force\". "
-               "Change of each Table 2 row from the unscaled run of the same criterion and seed:", ""]
+               "Change of each Table 2 row (% of range) from the unscaled run of the same criterion and seed:", ""]
         runs = [(crit, f, folder) for crit, f, folder in plan.peak_force.values()]
         md += ["| Quantity | " + " | ".join(f"{c} ×{f:g}" for c, f, _ in runs) + " |", "|---|" + "---:|" * len(runs)]
         tabs = [(_table(read_result(folder), targets), _table(first[c], targets)) for c, _f, folder in runs]
@@ -361,7 +370,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
                   f"sum to {jn:.1f} vs {j7:.1f} for J7 ({jn / j7:.2f}x; NH98: \"nearly twice\").")
         record["posthoc_ratio_to_J7"] = jn / j7
     if "J4EMG" in stats and "J4" in stats:
-        md.append(f"* J4 + EMG timing: EMG timing error {_cell(*stats['J4EMG']['emg_timing'])} deg vs "
+        md.append(f"* J4 + EMG timing: EMG timing error {_cell(*stats['J4EMG']['emg_timing'])} % vs "
                   f"{_cell(*stats['J4']['emg_timing'])} for J4; total {_cell(*stats['J4EMG']['total'])} vs "
                   f"{_cell(*stats['J4']['total'])} (NH98: timing improved, the other errors increased considerably).")
     md.append("")
@@ -410,7 +419,7 @@ def _paper_checks(stats: dict) -> list[str]:
         out.append("* Other criteria above J6 by " + ", ".join(f"{c} {v:+.0f} %" for c, v in excess.items())
                    + f" (paper: +20 to +60 %) -> {'agrees' if agree else 'differs'}.")
     e6, e7 = stats["J6"]["emg_timing"][0], stats["J7"]["emg_timing"][0]
-    out.append(f"* EMG timing error J7 {e7:.1f} vs J6 {e6:.1f} deg (paper: 10.1 vs 13.4) -> "
+    out.append(f"* EMG timing error J7 {e7:.1f} vs J6 {e6:.1f} (paper: 10.1 vs 13.4) -> "
                f"{'agrees' if e7 < e6 else 'differs'}; mechanical errors J7 {mech7:.1f} vs J6 {mech6:.1f} "
                f"(paper: a small rise, 60.1 vs 53.5) -> {'agrees' if mech7 >= mech6 else 'differs'}.")
     out.append("")

@@ -387,9 +387,10 @@ def dask_client(scheduler: str, /, *, n_workers: int | None = None):
         if scheduler == LOCAL_SCHEDULER:
             from cyclecli.optimize.parallel import default_workers
 
-            # one numba thread per worker process: the workers, not numba's pool, share the cores
+            # one numba thread per worker process: the workers, not numba's pool, share the cores; the dashboard
+            # on a free port (None still means :8787, which warns when another cluster holds it)
             cluster = LocalCluster(n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+                                   dashboard_address=":0", env={"NUMBA_NUM_THREADS": "1"})
             client = Client(cluster)
         else:
             try:
