@@ -1132,7 +1132,7 @@ def _last_revolution(cm, hist, theta_start, *, n_grid):
 
 
 def _batch_one(integrate, i, y0s, excs, edges, n_edges, h, theta_ends, t_max, n_max, n_grid, theta_starts, cols,
-               out, status, ok, args):
+               out, status, ok, args, full=False):
     """Integrate candidate ``i`` of a batch and resample its last revolution into ``out[i]`` (releases the GIL)."""
     hist = np.empty((n_max, NREC_FULL if full else NREC_CORE))
     # only the last revolution is resampled: record from just before its start
