@@ -399,7 +399,7 @@ def muscle_figures(result, sim, stem_prefix, /, *, formats=("png", "pdf")):
     width = style.DOUBLE_COLUMN_IN
     height = 1.25 * nrows + 0.6 + FIGURE_HEIGHT_CAPTION_IN
     paths, captions = [], {}
-    work = {m: (positive_work_J(c[2], c[4]), negative_work_J(c[2], c[4])) for m, c in curves.items()}
+    work = {m: _periodic_signed_work(c[2], c[4]) for m, c in curves.items()}  # (positive, negative): one pass
 
     cap_f = (f"Muscle forces, criterion {crit}: musculotendon force (N, tension positive) of each right-leg "
              "muscle over the crank cycle (0 deg = top dead centre, pedaling direction); group in brackets.")
