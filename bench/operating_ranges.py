@@ -14,8 +14,8 @@ its hard stop).
 A parameter set whose simulation fails (e.g. Table 1 on the Delp paths) can still be inspected on the motion of
 another set: ``--kinematics-from delp1990`` simulates with that set and evaluates the requested set's fibres at
 the recorded musculotendon lengths, velocities and activations (force equilibrium with the whole MT velocity
-taken up by the fibre, :func:`cyclecli.model.muscle.equilibrium_fiber_lengths`). That is a quasi-static estimate
-of where those fibres would operate on that motion, not a simulation.
+taken up by the fibre, :func:`cyclecli.model.musculotendon.equilibrium.equilibrium_fiber_lengths`). That is a
+quasi-static estimate of where those fibres would operate on that motion, not a simulation.
 """
 
 from __future__ import annotations
@@ -28,12 +28,13 @@ import sys
 
 import numpy as np
 
+from cyclecli.conventions import MUSCLE_NAMES
 from cyclecli.io.excitations import read_excitations
-from cyclecli.model import muscle as M
+from cyclecli.model import musculotendon as M
 from cyclecli.model import simulate as S
 from cyclecli.model.model import load_model
-from cyclecli.model.muscle import CurveSet
-from cyclecli.model.musclegeometry import MUSCLE_NAMES, MuscleSet, ParameterSet, load_hill_curves
+from cyclecli.model.musculotendon.curves import CurveSet
+from cyclecli.model.musculotendon.data import MuscleSet, ParameterSet, load_hill_curves
 
 logger = logging.getLogger(__name__)
 

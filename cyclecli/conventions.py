@@ -77,6 +77,23 @@ MARKERS = (
 EXCITATION_GROUPS = ("PSOAS", "GMAX", "VAS", "HAMS", "SOL", "BFsh", "GAS", "RF", "TA")
 """The nine excitation groups of Neptune & Hull (1998), Table 1, in the order of the parameter vector."""
 
+MUSCLE_NAMES = (
+    "iliacus", "psoas", "gluteus_maximus", "adductor_magnus", "vastus_medialis", "vastus_intermedius",
+    "vastus_lateralis", "medial_hamstrings", "biceps_femoris_long", "soleus", "other_plantarflexors",
+    "biceps_femoris_short", "gastrocnemius", "rectus_femoris", "tibialis_anterior",
+)
+"""The 15 musculotendon actuators of one leg, in state-vector order (right leg 0..14, left leg 15..29); the muscle
+data file's ``actuators`` must list them in this order."""
+
+MUSCLE_GROUPS = (
+    "PSOAS", "PSOAS", "GMAX", "GMAX", "VAS", "VAS", "VAS", "HAMS", "HAMS", "SOL", "SOL", "BFsh", "GAS", "RF", "TA",
+)
+"""Excitation group (one of :data:`EXCITATION_GROUPS`) of each actuator of :data:`MUSCLE_NAMES` (NH98 Table 1)."""
+
+EMG_GROUP_OF = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", "BFsh": "HAMS", "GAS": "GAS",
+                "RF": "RF", "TA": "TA"}
+"""Excitation group -> EMG group whose timing it tracks (NH98: BFsh tracks the HAMS timing; PSOAS has no EMG)."""
+
 TRACKED_QUANTITIES = (
     "pedal_force_x",
     "pedal_force_y",

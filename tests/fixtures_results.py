@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cyclecli.conventions import EXCITATION_GROUPS, QUANTITY_UNITS, TRACKED_QUANTITIES
+from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS, MUSCLE_NAMES, QUANTITY_UNITS, TRACKED_QUANTITIES
 from cyclecli.io.tables import write_table
-from cyclecli.model.excitation import MUSCLE_GROUPS, MUSCLE_NAMES
 
 GRID_DEG = np.arange(100) * 3.6
 

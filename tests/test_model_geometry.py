@@ -7,15 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from cyclecli.conventions import MUSCLE_GROUPS, MUSCLE_NAMES
 from cyclecli.errors import UserInputError
-from cyclecli.model.musclegeometry import (
-    DEFAULT_DATA_FILE,
-    MUSCLE_GROUPS,
-    MUSCLE_NAMES,
-    MuscleSet,
-    load_muscle_geometry,
-    mtu_length_and_moment_arms,
-)
+from cyclecli.model.musclegeometry import load_muscle_geometry, mtu_length_and_moment_arms
+from cyclecli.model.musculotendon.data import DEFAULT_DATA_FILE, MuscleSet
 from cyclecli.model.paths import (
     CONDITIONAL_TOLERANCE_RAD,
     COORDINATES,

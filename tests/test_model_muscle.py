@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from cyclecli.model import muscle as M
+from cyclecli.model import musculotendon as M
+from cyclecli.model.musculotendon.implicit import fiber_lengths_implicit_step
 
 CURVES = M.HillCurves.thelen2003()  # the closed forms tested here; SIMM curves: test_model_muscle_curves.py
 P = CURVES.as_array()
@@ -406,7 +407,7 @@ def test_implicit_fibre_step_is_stable_where_explicit_rk4_is_not(max_iter):
         k3 = vel(x_rk + 0.5 * h * k2)
         k4 = vel(x_rk + h * k3)
         x_rk += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        M.fiber_lengths_implicit_step(lmt, x_arr, a, h, mp, P, x_arr, max_iter=max_iter)
+        fiber_lengths_implicit_step(lmt, x_arr, a, h, mp, P, x_arr, max_iter=max_iter)
     assert abs(x_rk - leq) > 10 * 1e-3 * lo  # explicit RK4 at 1 ms drifts away
     assert abs(x_arr[0] - leq) < 1e-12 * lo  # backward Euler relaxes onto the equilibrium
 
@@ -419,7 +420,7 @@ def test_implicit_fibre_step_with_a_huge_step_lands_on_equilibrium():
     a = rng.uniform(0.0, 1.0, n)
     leq = M.equilibrium_fiber_lengths(lmt, a, muscle_params=mp, curve_params=P)
     x = leq * rng.uniform(0.95, 1.05, n)
-    M.fiber_lengths_implicit_step(lmt, x, a, 1e6, mp, P, x)
+    fiber_lengths_implicit_step(lmt, x, a, 1e6, mp, P, x)
     np.testing.assert_allclose(x, leq, rtol=1e-7)
 
 
@@ -449,7 +450,7 @@ def test_implicit_fibre_step_converges_at_first_order(max_iter):
         dt = t_end / n_steps
         x = y0.copy()
         for k in range(1, n_steps + 1):
-            M.fiber_lengths_implicit_step(np.array([lmt(k * dt)]), x, np.array([act(k * dt)]), dt, mp, P, x,
+            fiber_lengths_implicit_step(np.array([lmt(k * dt)]), x, np.array([act(k * dt)]), dt, mp, P, x,
                                           max_iter=max_iter)
         errs.append(abs(x[0] - ref))
     assert errs[0] < 2e-4 * 0.09
@@ -500,7 +501,7 @@ def test_active_fibre_of_a_slack_musculotendon_stops_at_its_minimum_length():
     assert leq[0] == pytest.approx(stop, rel=1e-12)
     x = np.array([0.9 * lo])
     for _ in range(50):
-        M.fiber_lengths_implicit_step(lmt, x, np.array([1.0]), 0.01, mp, P, x)
+        fiber_lengths_implicit_step(lmt, x, np.array([1.0]), 0.01, mp, P, x)
         assert x[0] >= stop * (1 - 1e-12)
     assert x[0] == pytest.approx(stop, rel=1e-9)
     # lengthening away from the stop is free
@@ -546,8 +547,8 @@ def test_equilibria_over_the_delp_grid_with_delp_parameters(reference_dir):
 
 def test_exp_poly_matches_exp():
     for x in np.concatenate([np.linspace(-32.0, 32.0, 2001), [-1e-300, 0.0, 1e-12]]):
-        assert M._exp_poly(x) == pytest.approx(math.exp(x), rel=1.5e-13)
-    assert M._exp_poly(-100.0) == pytest.approx(math.exp(-M.EXP_POLY_RANGE), rel=1.5e-13)
+        assert M.exp_poly(x) == pytest.approx(math.exp(x), rel=1.5e-13)
+    assert M.exp_poly(-100.0) == pytest.approx(math.exp(-M.EXP_POLY_RANGE), rel=1.5e-13)
 
 
 def test_vectorised_kernel_equals_the_scalar_kernel_on_every_branch():
@@ -568,7 +569,7 @@ def test_vectorised_kernel_equals_the_scalar_kernel_on_every_branch():
     np.testing.assert_allclose(out[0], f_ref, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(out[1], v_ref, rtol=1e-10, atol=1e-12 * np.max(np.abs(v_ref)))
     strain = (lmt - np.sqrt(np.maximum(lm, mp[:, M.MP_THICKNESS]) ** 2 - mp[:, M.MP_THICKNESS] ** 2) - lts) / lts
-    vn = v_ref / (P[M._C_VMAX] * lo)
+    vn = v_ref / (P[M.C_VMAX] * lo)
     # every branch was visited
     assert (strain <= 0).any() and ((strain > 0) & (strain <= CURVES.tendon_toe_strain)).any()
     assert (strain > CURVES.tendon_toe_strain).any()

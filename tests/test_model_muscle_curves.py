@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cyclecli.model import muscle as M
-from cyclecli.model.musclegeometry import DEFAULT_DATA_FILE
+from cyclecli.model import musculotendon as M
+from cyclecli.model.musculotendon.data import DEFAULT_DATA_FILE
 from cyclecli.model.splines import simm_spline_table, spline_values
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -87,7 +87,7 @@ def test_packed_evaluator_every_branch(t):
 
     table = simm_spline_table(*M.SIMM_TENDON_KNOTS)
     packed = np.concatenate([np.zeros(3), table.ravel()])
-    v, d = M._spline_packed(packed, 3, table.shape[1], t)
+    v, d = M.spline_packed(packed, 3, table.shape[1], t)
     v_ref, d_ref, _ = spline_eval(table, t)
     assert v == pytest.approx(v_ref, rel=1e-13, abs=1e-13)
     assert d == pytest.approx(d_ref, rel=1e-12, abs=1e-12)

@@ -11,16 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cyclecli.conventions import MUSCLE_NAMES
 from cyclecli.errors import UserInputError
 from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
-from cyclecli.model.muscle import CurveSet, HillCurves
-from cyclecli.model.musclegeometry import (
-    DEFAULT_DATA_FILE,
-    MUSCLE_NAMES,
-    MuscleSet,
-    ParameterSet,
-    load_hill_curves,
-)
+from cyclecli.model.musculotendon.curves import CurveSet, HillCurves
+from cyclecli.model.musculotendon.data import DEFAULT_DATA_FILE, MuscleSet, ParameterSet, load_hill_curves
 
 TABLE1 = Path(__file__).resolve().parent / "data" / "nh98_table1.csv"
 
@@ -155,7 +150,7 @@ def test_compiled_model_takes_curve_constants_from_the_model_data(tmp_path):
     """The trap: a changed v_max (or damping) in the data file must change the compiled model and the motion."""
     from cyclecli.io.excitations import read_excitations
     from cyclecli.model import simulate as S
-    from cyclecli.model.muscle import _C_DAMPING, _C_VMAX
+    from cyclecli.model.musculotendon.parameters import C_DAMPING, C_VMAX
 
     base = load_model()
     p = _modified_data(tmp_path, lambda r: r["curves"]["common"].update(max_contraction_velocity_lopt_s=6.0,
@@ -163,8 +158,8 @@ def test_compiled_model_takes_curve_constants_from_the_model_data(tmp_path):
     changed = dataclasses.replace(base, muscle_file=p)
     cm0 = S.compile_model(base)
     cm1 = S.compile_model(changed)
-    assert cm0.curve_params[_C_VMAX] == 10.0 and cm1.curve_params[_C_VMAX] == 6.0
-    assert cm1.curve_params[_C_DAMPING] == 0.05
+    assert cm0.curve_params[C_VMAX] == 10.0 and cm1.curve_params[C_VMAX] == 6.0
+    assert cm1.curve_params[C_DAMPING] == 0.05
     pat = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml")
     r0 = S.simulate(base, pat, revolutions=1)
     r1 = S.simulate(changed, pat, revolutions=1)
@@ -175,12 +170,12 @@ def test_compiled_model_takes_curve_constants_from_the_model_data(tmp_path):
 
 def test_thelen_curves_selectable_change_the_compiled_curves():
     from cyclecli.model import simulate as S
-    from cyclecli.model.muscle import _C_KIND
+    from cyclecli.model.musculotendon.parameters import C_KIND
 
     base = load_model()
     thelen = base.replace(muscles=dataclasses.replace(base.tables.muscles, muscle_curves=CurveSet.THELEN2003))
-    assert S.compile_model(base).curve_params[_C_KIND] == 1.0
-    assert S.compile_model(thelen).curve_params[_C_KIND] == 0.0
+    assert S.compile_model(base).curve_params[C_KIND] == 1.0
+    assert S.compile_model(thelen).curve_params[C_KIND] == 0.0
 
 
 def test_bad_parameter_and_curve_records_are_one_line_errors(tmp_path):

@@ -13,7 +13,8 @@ from cyclecli.model import simulate as S
 from cyclecli.model import work as W
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.model import load_model
-from cyclecli.model.muscle import MP_THICKNESS, HillCurves, pennation_cosine
+from cyclecli.model.musculotendon.curves import HillCurves, pennation_cosine
+from cyclecli.model.musculotendon.parameters import MP_THICKNESS
 
 
 def _power(t, period):

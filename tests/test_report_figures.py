@@ -70,8 +70,8 @@ def test_negative_work_of_a_sinusoid_is_analytic():
 
 
 def test_work_agrees_with_the_model_integrator():
-    # independent route: cyclecli.model.muscle.positive_negative_work_J on the explicitly closed cycle
-    muscle = pytest.importorskip("cyclecli.model.muscle")
+    # independent route: cyclecli.model.musculotendon.power.positive_negative_work_J on the explicitly closed cycle
+    muscle = pytest.importorskip("cyclecli.model.musculotendon.power")
     rng = np.random.default_rng(3)
     n, period = 100, 0.65
     t = np.arange(n) / n * period + 12.0

@@ -94,7 +94,7 @@ def test_emg_window_bounds_are_per_group():
 
 
 def test_peak_force_scale_scales_every_actuator_and_changes_the_simulation():
-    from cyclecli.model.muscle import MP_PEAK_FORCE
+    from cyclecli.model.musculotendon.parameters import MP_PEAK_FORCE
     from cyclecli.optimize.parallel import ModelBatchSimulator
 
     base, scaled = ModelBatchSimulator(), ModelBatchSimulator(peak_force_scale=1.1)

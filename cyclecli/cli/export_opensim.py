@@ -86,8 +86,7 @@ def command(result_dir, out_dir, model_path, integrator):
                                  f"{expected:.6f} rpm in the result); give the --model / --integrator it was made "
                                  "with", path=result_dir)
         tables = result_storages(result, model)
-        from cyclecli.conventions import EXCITATION_GROUPS
-        from cyclecli.model.musclegeometry import MUSCLE_GROUPS
+        from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS
 
         # the muscles' activation constants make OpenSim's activation law NH98 eq. 2 for this pattern
         magnitudes = [pattern.magnitude[EXCITATION_GROUPS.index(g)] for g in MUSCLE_GROUPS]

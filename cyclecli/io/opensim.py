@@ -15,7 +15,7 @@ parameter set or curve family in the data file is exported as it is:
   points of the data file (fixed, conditional, and the quadriceps' moving points that stand in for the patella),
   with ``max_isometric_force`` = the component's weight times the actuator's peak force and the actuator's
   optimal fibre length, tendon slack length and pennation; the normalised force-length, passive and tendon
-  curves are cyclecli's (:class:`cyclecli.model.muscle.HillCurves`) sampled into SIMM splines.
+  curves are cyclecli's (:class:`cyclecli.model.musculotendon.curves.HillCurves`) sampled into SIMM splines.
 
 * the bicycle: the pelvis welded at the model's seated fit (hip position and pelvis tilt), cyclecli's
   Dempster/Winter femur, tibia and foot (mass, centre of mass, inertia), the crank (``crank_angle``, counter-
@@ -182,7 +182,7 @@ def _path_point(point, name: str, side: str, scale: float) -> str:
 
 
 def _curves_xml(curves) -> str:
-    from cyclecli.model.muscle import active_force_length, passive_force_length, tendon_force_length
+    from cyclecli.model.musculotendon.curves import active_force_length, passive_force_length, tendon_force_length
 
     lm = np.linspace(0.3, 1.9, 33)
     fl = np.maximum(active_force_length(lm, curves=curves), 0.0)
@@ -367,7 +367,8 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
     -------
     str
     """
-    from cyclecli.model.musclegeometry import MuscleSet, load_hill_curves, load_muscle_geometry
+    from cyclecli.model.musclegeometry import load_muscle_geometry
+    from cyclecli.model.musculotendon.data import MuscleSet, load_hill_curves
 
     scale = float(model.tables.rider.geometry_scale)
     geometry = load_muscle_geometry(model.muscle_file)

@@ -79,8 +79,7 @@ def compare_one_revolution(model, pattern, /, *, revolution: int = 4, accuracy: 
     geo = load_muscle_geometry(model.muscle_file)
     names = component_names(geo, side="r"), component_names(geo, side="l")
     mags = np.asarray(pattern.magnitude, dtype=float)
-    from cyclecli.conventions import EXCITATION_GROUPS
-    from cyclecli.model.musclegeometry import MUSCLE_GROUPS
+    from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS
 
     act_mag = np.array([mags[EXCITATION_GROUPS.index(g)] for g in MUSCLE_GROUPS])
     with tempfile.TemporaryDirectory() as tmp:
@@ -177,7 +176,7 @@ def compare_one_revolution(model, pattern, /, *, revolution: int = 4, accuracy: 
     simulate(model, pattern, revolutions=1, initial=initial)
     cyclecli_wall = time.perf_counter() - w0
     rms = {k: _rms(osm[k], cy[k]) for k in cy}
-    from cyclecli.model.musclegeometry import MUSCLE_NAMES
+    from cyclecli.conventions import MUSCLE_NAMES
 
     labels = [f"{n}_r" for n in MUSCLE_NAMES] + [f"{n}_l" for n in MUSCLE_NAMES]
     rms["muscle_force_N_by_actuator"] = {lab: _rms(osm["muscle_force_N"][:, j], cy["muscle_force_N"][:, j])

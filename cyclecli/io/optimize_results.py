@@ -676,7 +676,7 @@ def simulation_table(last_revolution: dict, /) -> pd.DataFrame:
     other per-muscle array of the record (2-D, samples x muscles; right leg = first 15 columns) under its own
     name, plus the per-sample curves (tracked quantities, joint angles, cadence) repeated per muscle.
     """
-    from cyclecli.model.excitation import MUSCLE_GROUPS, MUSCLE_NAMES
+    from cyclecli.conventions import MUSCLE_GROUPS, MUSCLE_NAMES
 
     rec = {k: np.asarray(v) for k, v in last_revolution.items() if isinstance(v, (np.ndarray, list, tuple))}
     angle = np.asarray(last_revolution["crank_angle_deg"], dtype=float)

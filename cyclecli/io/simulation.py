@@ -82,7 +82,7 @@ def last_revolution_frame(result, /) -> pd.DataFrame:
 
 
 def _muscle_names():
-    from cyclecli.model.excitation import MUSCLE_NAMES
+    from cyclecli.conventions import MUSCLE_NAMES
 
     return tuple(f"{n}_r" for n in MUSCLE_NAMES) + tuple(f"{n}_l" for n in MUSCLE_NAMES)
 

@@ -62,7 +62,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cyclecli.model.musclegeometry import MUSCLE_GROUPS, MUSCLE_NAMES, POLYNOMIAL_ORIGIN_RAD, skeleton_from_record
+from cyclecli.conventions import MUSCLE_GROUPS, MUSCLE_NAMES
+from cyclecli.model.musclegeometry import POLYNOMIAL_ORIGIN_RAD, skeleton_from_record
 from cyclecli.model.paths import (
     CONDITIONAL_TOLERANCE_RAD,
     COORDINATES,
@@ -191,7 +192,7 @@ def parameter_sets_record(actuators: list, /) -> dict:
 
 def curves_record() -> dict:
     """The normalised curves and common constants of the data file (read by ``HillCurves.from_record``)."""
-    from cyclecli.model.muscle import SIMM_ACTIVE_FL_KNOTS, SIMM_PASSIVE_FL_KNOTS, SIMM_TENDON_KNOTS
+    from cyclecli.model.musculotendon.curves import SIMM_ACTIVE_FL_KNOTS, SIMM_PASSIVE_FL_KNOTS, SIMM_TENDON_KNOTS
 
     return {
         "default": "simm_schutte1993",
@@ -462,7 +463,7 @@ def build(reference_path, /) -> dict:
     params = simm_parameters(reference)
     actuators = actuator_records(params)
     if tuple(a["name"] for a in actuators) != MUSCLE_NAMES or tuple(a["group"] for a in actuators) != MUSCLE_GROUPS:
-        raise RuntimeError("ACTUATORS disagrees with musclegeometry.MUSCLE_NAMES / MUSCLE_GROUPS")
+        raise RuntimeError("ACTUATORS disagrees with conventions.MUSCLE_NAMES / MUSCLE_GROUPS")
     paths = {c: _path_record(reference["muscles"][c]) for _, _, comps in ACTUATORS for c in comps}
     skeleton = skeleton_from_record(skel)
     polys = {}

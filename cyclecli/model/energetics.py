@@ -174,7 +174,7 @@ def revolution_energetics(model, result, /, *, revolution: int = -1, compiled=No
         If the requested revolution was not completed.
     """
     from cyclecli.model import dynamics as D
-    from cyclecli.model.muscle import HillCurves, pennation_cosine
+    from cyclecli.model.musculotendon.curves import HillCurves, pennation_cosine
     from cyclecli.model.simulate import compile_model
 
     cm = compile_model(model) if compiled is None else compiled

@@ -21,8 +21,8 @@ default stays faithful to the paper.
 Parameter vector (the optimiser's layout, :meth:`ExcitationPattern.to_vector`):
 ``x = [onset_deg x 9, offset_deg x 9, magnitude x 9]``, groups in ``EXCITATION_GROUPS`` order.
 
-Muscle order within a leg (:data:`MUSCLE_NAMES`, the model team's convention) and the group of each muscle
-(:data:`MUSCLE_GROUPS`); right leg muscles are 0..14 and left leg 15..29 in state vectors.
+Muscle order within a leg (:data:`cyclecli.conventions.MUSCLE_NAMES`) and the group of each muscle
+(:data:`cyclecli.conventions.MUSCLE_GROUPS`); right leg muscles are 0..14 and left leg 15..29 in state vectors.
 
 References
 ----------
@@ -38,12 +38,10 @@ import math
 import numpy as np
 from numba import njit
 
-from cyclecli.conventions import EXCITATION_GROUPS
+from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS, MUSCLE_NAMES
 from cyclecli.errors import UserInputError
 
 __all__ = [
-    "MUSCLE_NAMES",
-    "MUSCLE_GROUPS",
     "N_GROUPS",
     "N_MUSCLES_PER_LEG",
     "GroupExcitation",
@@ -53,18 +51,6 @@ __all__ = [
 ]
 
 N_GROUPS = len(EXCITATION_GROUPS)
-
-MUSCLE_NAMES = (
-    "iliacus", "psoas", "gluteus_maximus", "adductor_magnus", "vastus_medialis", "vastus_intermedius",
-    "vastus_lateralis", "medial_hamstrings", "biceps_femoris_long", "soleus", "other_plantarflexors",
-    "biceps_femoris_short", "gastrocnemius", "rectus_femoris", "tibialis_anterior",
-)
-"""The 15 musculotendon actuators of one leg, in state-vector order."""
-
-MUSCLE_GROUPS = (
-    "PSOAS", "PSOAS", "GMAX", "GMAX", "VAS", "VAS", "VAS", "HAMS", "HAMS", "SOL", "SOL", "BFsh", "GAS", "RF", "TA",
-)
-"""Excitation group of each muscle of :data:`MUSCLE_NAMES`."""
 
 N_MUSCLES_PER_LEG = len(MUSCLE_NAMES)
 

@@ -29,7 +29,8 @@ import numba
 import numpy as np
 
 from cyclecli.model.activation import activation_decay_rate
-from cyclecli.model.muscle import _INV_FACTORIAL, project_onto_hard_stop
+from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
+from cyclecli.model.musculotendon.simd import INV_FACTORIAL as _INV_FACTORIAL
 from cyclecli.model.simulate import (
     N_MUS,
     STATUS_OK,

@@ -43,8 +43,8 @@ from cyclecli.errors import UserInputError
 from cyclecli.inverse.anthropometry import LegSegments, dempster_leg
 from cyclecli.model.kinematics import N_GEO
 from cyclecli.model.knee import KneeKinematics, tibia_origin_in_femur
-from cyclecli.model.muscle import CurveSet
-from cyclecli.model.musclegeometry import ParameterSet
+from cyclecli.model.musculotendon.curves import CurveSet
+from cyclecli.model.musculotendon.data import ParameterSet
 
 DEFAULT_MODEL_FILE = Path(__file__).resolve().parent / "data" / "neptune_hull_1998.toml"
 """The shipped model file."""

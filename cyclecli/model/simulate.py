@@ -10,7 +10,7 @@ State vector (one documented layout, :class:`StateLayout`), 66 entries::
 
 The right-hand side :func:`_rhs` is one numba function over plain arrays with preallocated work arrays: loop
 closure (:mod:`~cyclecli.model.kinematics`), musculotendon lengths and moment arms (polynomials of
-:mod:`~cyclecli.model.musclegeometry`), tendon forces and fibre velocities (:mod:`~cyclecli.model.muscle`,
+:mod:`~cyclecli.model.musclegeometry`), tendon forces and fibre velocities (:mod:`~cyclecli.model.musculotendon`,
 NH98 eq. 1), activation dynamics (:mod:`~cyclecli.model.activation`, eq. 2), block excitations
 (:mod:`~cyclecli.model.excitation`), the equations of motion (:mod:`~cyclecli.model.dynamics`, eq. 3) and the
 crank load (:mod:`~cyclecli.model.crankload`).
@@ -50,29 +50,18 @@ import time
 import numba
 import numpy as np
 
-from cyclecli.conventions import GRAVITY_M_S2, TRACKED_QUANTITIES, crank_torque
+from cyclecli.conventions import GRAVITY_M_S2, MUSCLE_NAMES, TRACKED_QUANTITIES, crank_torque
 from cyclecli.model.activation import activation_rate_scalar
 from cyclecli.model.crankload import MODE_CODES, crank_load_torque, rpm_to_rad_s
 from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias, pedal_force, solve3
 from cyclecli.model.excitation import ExcitationPattern, excitations_at, muscle_group_index
 from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial_guess
-from cyclecli.model.muscle import (
-    MP_THICKNESS,
-    HillCurves,
-    equilibrium_fiber_lengths,
-    pack_muscle_parameters,
-    project_onto_hard_stop,
-    tendon_force_fiber_velocity_and_stiffness_one,
-    tendon_forces_and_fiber_velocities_into,
-)
-from cyclecli.model.musclegeometry import (
-    MUSCLE_NAMES,
-    MuscleSet,
-    horner_codes,
-    load_hill_curves,
-    load_muscle_geometry,
-    mtu_length_and_moment_arms_into,
-)
+from cyclecli.model.musclegeometry import horner_codes, load_muscle_geometry, mtu_length_and_moment_arms_into
+from cyclecli.model.musculotendon.data import MuscleSet, model_curve_parameters
+from cyclecli.model.musculotendon.equilibrium import equilibrium_fiber_lengths
+from cyclecli.model.musculotendon.kernels import project_onto_hard_stop, tendon_force_fiber_velocity_and_stiffness_one
+from cyclecli.model.musculotendon.parameters import MP_THICKNESS, pack_muscle_parameters
+from cyclecli.model.musculotendon.simd import tendon_forces_and_fiber_velocities_into
 from cyclecli.model.tabulation import (
     DEFAULT_GRID,
     NV,
@@ -241,15 +230,12 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
         exponents = np.full((N_MUS_LEG, 1, 3), -1, dtype=np.int64)
         coefficients = np.zeros((N_MUS_LEG, 1))
         mp15 = np.ones((N_MUS_LEG, 4))
-        from cyclecli.model.excitation import MUSCLE_GROUPS as groups
+        from cyclecli.conventions import MUSCLE_GROUPS as groups
     mp = np.ascontiguousarray(np.vstack([mp15, mp15]))
     # curve constants from the model data and config (not the literature defaults): a changed v_max, damping or
     # curve knot in the data file changes the simulation
-    if muscles_on:
-        hill_curves = load_hill_curves(model.muscle_file, curve_set=t.muscles.muscle_curves)
-    else:
-        hill_curves = HillCurves.neptune_hull_1998()
-    curves = hill_curves.as_array()
+    hill_curves, curves = model_curve_parameters(model.muscle_file, curve_set=t.muscles.muscle_curves,
+                                                 muscles_on=muscles_on)
     sc = np.zeros(len(_SC))
     c, f = t.crank_load, t.friction
     sc[SC["crank_inertia"]] = model.crank_inertia_kgm2
@@ -689,7 +675,7 @@ def initial_state(model, pattern, /, *, compiled=None, crank_angle_deg=None, cad
     """The fixed initial state: crank angle and cadence of the model file, pedal angles and rates on the nominal
     pedal-angle profile, activations equal to the excitations at the start (or ``activation``), and fibre
     lengths at equilibrium with the musculotendon lengths and velocities (muscle engineer's
-    :func:`~cyclecli.model.muscle.equilibrium_fiber_lengths`).
+    :func:`~cyclecli.model.musculotendon.equilibrium.equilibrium_fiber_lengths`).
 
     Parameters
     ----------

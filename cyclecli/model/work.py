@@ -7,8 +7,8 @@ every actuator, over one revolution (the 4th, the last simulated),
           \qquad P_M = -F_M\,v_M
 
 with :math:`F_M = F_T / \cos\alpha` the fibre force along the fibre (tendon force over the pennation cosine of the
-constant-thickness model, :func:`cyclecli.model.muscle.pennation_cosine`) and :math:`v_M` the fibre velocity
-(lengthening positive), so that :math:`P_M > 0` when the fibre shortens under tension (it generates).
+constant-thickness model, :func:`cyclecli.model.musculotendon.curves.pennation_cosine`) and :math:`v_M` the fibre
+velocity (lengthening positive), so that :math:`P_M > 0` when the fibre shortens under tension (it generates).
 
 *Fibre*, not musculotendon, power: the tendon stores and returns elastic energy, so over a periodic cycle the
 musculotendon and fibre work agree in total but not in their positive and negative parts; the paper's
@@ -16,8 +16,8 @@ musculotendon and fibre work agree in total but not in their positive and negati
 
 Integration rule (the only one in the package): the piecewise-linear interpolant of the power samples,
 each sign integrated separately, intervals that change sign split at their zero crossing
-(:func:`cyclecli.model.muscle.positive_negative_work_J`). For samples on the crank-angle grid of a revolution
-(0 .. 360 - 360/n deg) the cycle is closed: the last sample joins the first one of the next revolution,
+(:func:`cyclecli.model.musculotendon.power.positive_negative_work_J`). For samples on the crank-angle grid of a
+revolution (0 .. 360 - 360/n deg) the cycle is closed: the last sample joins the first one of the next revolution,
 ``period_s`` later.
 
 References
@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cyclecli.model.muscle import HillCurves, pennation_cosine, positive_negative_work_J
-from cyclecli.model.muscle import fiber_power_W as _fiber_power_from_fiber_force
+from cyclecli.model.musculotendon.curves import HillCurves, pennation_cosine
+from cyclecli.model.musculotendon.power import fiber_power_W as _fiber_power_from_fiber_force
+from cyclecli.model.musculotendon.power import positive_negative_work_J
 
 __all__ = ["fiber_power_W", "muscle_work_J", "revolution_period_s"]
 

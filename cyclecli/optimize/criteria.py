@@ -43,17 +43,13 @@ import enum
 
 import numpy as np
 
-from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES, circular_difference_deg
+from cyclecli.conventions import EMG_GROUP_OF, EXCITATION_GROUPS, TRACKED_QUANTITIES, circular_difference_deg
 
 EMG_TIMING = "emg_timing"
 """Name of the EMG timing term in criterion definitions and RMS tables."""
 
 NEGATIVE_WORK = "negative_muscle_work"
 """Name of the negative-muscle-work term (the post-hoc criterion, see the block after NAMED_CRITERIA)."""
-
-EMG_SOURCE_GROUP = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", "BFsh": "HAMS", "GAS": "GAS",
-                    "RF": "RF", "TA": "TA"}
-"""Excitation group -> EMG group whose timing it tracks (HAMS for BFsh, NH98; PSOAS has none)."""
 
 N_GROUPS = len(EXCITATION_GROUPS)
 
@@ -232,7 +228,7 @@ def emg_arrays_from_groups(emg: dict, /):
     """
     out = np.full((4, N_GROUPS), np.nan)
     for j, g in enumerate(EXCITATION_GROUPS):
-        src = EMG_SOURCE_GROUP.get(g)
+        src = EMG_GROUP_OF.get(g)
         if src is not None and src in emg:
             out[:, j] = np.asarray(emg[src], dtype=float)
     return out[0], out[1], out[2], out[3]

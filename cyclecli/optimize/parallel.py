@@ -179,7 +179,7 @@ class ModelBatchSimulator:
         if self._compiled is None:
             import dataclasses
 
-            from cyclecli.model.muscle import MP_PEAK_FORCE
+            from cyclecli.model.musculotendon.parameters import MP_PEAK_FORCE
             from cyclecli.model.simulate import compile_model
 
             cm = compile_model(self.model)

@@ -15,9 +15,8 @@ import textwrap
 
 import numpy as np
 
-from cyclecli.conventions import EXCITATION_GROUPS, QUANTITY_UNITS
+from cyclecli.conventions import EMG_GROUP_OF, EXCITATION_GROUPS, QUANTITY_UNITS
 from cyclecli.report import style
-from cyclecli.report.results import EMG_GROUP_OF
 
 logger = logging.getLogger(__name__)
 

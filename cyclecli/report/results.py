@@ -28,12 +28,6 @@ TRACKING_COLUMNS = ("quantity", "crank_angle_deg", "simulated", "target_mean", "
 EMG_COLUMNS = ("group", "onset_deg", "onset_sd_deg", "offset_deg", "offset_sd_deg", "status")
 SIMULATION_COLUMNS = ("muscle", "group", "crank_angle_deg", "time_s", "force_N", "power_W")
 
-EMG_GROUP_OF = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", "BFsh": "HAMS", "GAS": "GAS",
-                "RF": "RF", "TA": "TA"}
-"""Model excitation group -> EMG group whose timing it is compared with (Neptune & Hull 1998: the HAMS timing is
-used for both BFsh and HAMS; PSOAS has no EMG)."""
-
-
 @dataclasses.dataclass(frozen=True)
 class Targets:
     """The targets folder.

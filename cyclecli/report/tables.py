@@ -23,7 +23,13 @@ import math
 
 import numpy as np
 
-from cyclecli.conventions import EXCITATION_GROUPS, QUANTITY_UNITS, TRACKED_QUANTITIES, circular_difference_deg
+from cyclecli.conventions import (
+    EMG_GROUP_OF,
+    EXCITATION_GROUPS,
+    QUANTITY_UNITS,
+    TRACKED_QUANTITIES,
+    circular_difference_deg,
+)
 from cyclecli.io.atomic import write_text_atomic
 from cyclecli.optimize.criteria import (
     PHYSICAL_SUBTOTALS,
@@ -33,7 +39,7 @@ from cyclecli.optimize.criteria import (
     emg_rms_forms,
     with_totals,
 )
-from cyclecli.report.results import EMG_GROUP_OF, CriterionResult, Targets
+from cyclecli.report.results import CriterionResult, Targets
 
 logger = logging.getLogger(__name__)
 
@@ -160,7 +166,7 @@ def emg_timing_residuals(result: CriterionResult, targets: Targets, /, *,
                          sd_fallback_deg: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Circular onset/offset differences (deg) of the result's blocks from the EMG targets, and their SDs.
 
-    Over the model groups with EMG (:data:`~cyclecli.report.results.EMG_GROUP_OF`: HAMS timing for both BFsh and
+    Over the model groups with EMG (:data:`~cyclecli.conventions.EMG_GROUP_OF`: HAMS timing for both BFsh and
     HAMS, PSOAS excluded); an SD the table lacks is ``sd_fallback_deg`` (default: the result's
     ``emg_sd_fallback_deg``, else :data:`EMG_SD_FALLBACK_DEG`), as in the optimiser. Empty without EMG targets.
     """
