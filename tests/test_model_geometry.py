@@ -352,7 +352,6 @@ def test_delp1990_parameters_are_the_documented_numbers():
         assert ms.optimal_fiber_length_m[i] == pytest.approx(lopt, abs=5e-6), name
         assert ms.tendon_slack_length_m[i] == pytest.approx(lts, abs=5e-6), name
         assert np.rad2deg(ms.pennation_at_optimal_rad[i]) == pytest.approx(penn, abs=5e-5), name
-    assert ms.max_contraction_velocity_Lopt_per_s == 10.0 and ms.tendon_strain_at_peak_force == 0.033
     s = 1.79 / 1.80
     scaled = MuscleSet.delp1990(geometry_scale=s)
     np.testing.assert_allclose(scaled.optimal_fiber_length_m, s * ms.optimal_fiber_length_m, rtol=1e-15)

@@ -461,11 +461,8 @@ def test_implicit_fibre_step_converges_at_first_order(max_iter):
         assert errs[0] / errs[1] > 1.8 and errs[1] / errs[2] > 1.8
 
 
-def test_curves_from_muscle_set_take_its_common_constants():
-    from types import SimpleNamespace
-    ms = SimpleNamespace(max_contraction_velocity_Lopt_per_s=8.0, tendon_strain_at_peak_force=0.04)
-    c = M.HillCurves.from_muscle_set(ms, damping_norm=0.05)
-    assert c.max_contraction_velocity_lopt_s == 8.0 and c.tendon_strain_at_f0 == 0.04 and c.damping_norm == 0.05
+def test_tendon_strain_at_f0_sets_where_the_tendon_reaches_f0():
+    c = dataclasses.replace(CURVES, tendon_strain_at_f0=0.04)
     assert M.tendon_force_length(0.04, curves=c) == pytest.approx(1.0, abs=1e-14)
 
 

@@ -168,6 +168,32 @@ def test_compiled_model_takes_curve_constants_from_the_model_data(tmp_path):
     assert diff > 1.0
 
 
+def test_every_curve_constant_of_the_model_data_reaches_the_compiled_model(tmp_path):
+    """compile_model takes the whole curve vector from the data file (model_curve_parameters): a changed
+    force-velocity, passive or tendon-knot constant appears in the compiled slots, nothing else changes."""
+    from cyclecli.model import simulate as S
+    from cyclecli.model.musculotendon.data import model_curve_parameters
+    from cyclecli.model.musculotendon.parameters import C_FV_A, C_FV_ECC_D, C_FV_ECC_MAX, C_PE_RATE, C_T_N, C_T_OFF
+
+    def edit(r):
+        r["curves"]["common"].update(fv_curvature=0.2, fv_eccentric_max=1.5)
+        r["curves"]["simm_schutte1993"]["passive_fl_exp_rate"] = 7.0
+        r["curves"]["simm_schutte1993"]["tendon_knots"]["y"][-5] *= 1.01
+
+    base = load_model()
+    changed = dataclasses.replace(base, muscle_file=_modified_data(tmp_path, edit))
+    p0, p1 = S.compile_model(base).curve_params, S.compile_model(changed).curve_params
+    _, expected = model_curve_parameters(changed.muscle_file, curve_set=CurveSet.SIMM_SCHUTTE1993)
+    np.testing.assert_array_equal(p1, expected)
+    assert (p1[C_FV_A], p1[C_FV_ECC_MAX], p1[C_PE_RATE]) == (0.2, 1.5, 7.0)
+    tendon = slice(int(p1[C_T_OFF]), int(p1[C_T_OFF]) + 5 * int(p1[C_T_N]))
+    assert not np.array_equal(p0[tendon], p1[tendon])
+    other = np.ones(p0.size, dtype=bool)
+    other[[C_FV_A, C_FV_ECC_MAX, C_PE_RATE, C_FV_ECC_D]] = False  # d = k_ecc A / (A + 1) follows from A
+    other[tendon] = False
+    np.testing.assert_array_equal(p0[other], p1[other])
+
+
 def test_thelen_curves_selectable_change_the_compiled_curves():
     from cyclecli.model import simulate as S
     from cyclecli.model.musculotendon.parameters import C_KIND

@@ -425,7 +425,7 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
             ts, a1, a2 = schutte_activation_constants(act.tau_act_s, act.tau_deact_s, mags[i])
             dyn = (f"<time_scale>{ts!r}</time_scale><activation1>{a1!r}</activation1>"
                    f"<activation2>{a2!r}</activation2>"
-                   f"<max_contraction_velocity>{float(muscles.max_contraction_velocity_Lopt_per_s)!r}"
+                   f"<max_contraction_velocity>{float(hill.max_contraction_velocity_lopt_s)!r}"
                    "</max_contraction_velocity>")
             for path, w, (lopt, lts, penn) in zip(comps, weights, component_fibres(muscles, i, comps, component_params),
                                                   strict=True):

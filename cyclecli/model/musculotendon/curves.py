@@ -353,23 +353,6 @@ class HillCurves:
             return cls.simm_schutte1993(**kw)
         return cls.thelen2003(**kw)
 
-    @classmethod
-    def from_muscle_set(cls, muscle_set, /, **overrides) -> HillCurves:
-        """Thelen (2003) curves with the common constants a muscle set carries, so they are defined once.
-
-        Parameters
-        ----------
-        muscle_set : MuscleSet
-            Any object with ``max_contraction_velocity_Lopt_per_s`` and ``tendon_strain_at_peak_force``
-            (``cyclecli.model.musclegeometry.MuscleSet``).
-        **overrides
-            Further fields of :class:`HillCurves` to change.
-        """
-        return dataclasses.replace(
-            cls.thelen2003(),
-            max_contraction_velocity_lopt_s=float(muscle_set.max_contraction_velocity_Lopt_per_s),
-            tendon_strain_at_f0=float(muscle_set.tendon_strain_at_peak_force), **overrides)
-
     @property
     def eccentric_d(self) -> float:
         """Eccentric hyperbola constant ``d = k_ecc A / (A + 1)`` (normalised velocity)."""

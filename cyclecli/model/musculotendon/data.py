@@ -42,8 +42,6 @@ from cyclecli.model.musculotendon.curves import HillCurves
 __all__ = [
     "DEFAULT_DATA_FILE",
     "DEFAULT_GEOMETRY_SCALE",
-    "MAX_CONTRACTION_VELOCITY_LOPT_PER_S",
-    "TENDON_STRAIN_AT_PEAK_FORCE",
     "ParameterSet",
     "MuscleParameters",
     "MuscleSet",
@@ -60,11 +58,6 @@ DEFAULT_DATA_FILE = Path(__file__).resolve().parent.parent / "data" / "muscles_n
 DEFAULT_GEOMETRY_SCALE = 1.79 / 1.80
 """Uniform scale of the 1.80 m Delp leg to the paper's mean rider (1.79 m)."""
 """Uniform scale of the 1.80 m Delp leg to the paper's mean rider (1.79 m)."""
-MAX_CONTRACTION_VELOCITY_LOPT_PER_S = 10.0
-"""Maximum contraction velocity common to all muscles (Zajac 1989), optimal fibre lengths per second."""
-
-TENDON_STRAIN_AT_PEAK_FORCE = 0.033
-"""Tendon strain at peak isometric force, common to all tendons (Zajac 1989)."""
 
 
 
@@ -164,10 +157,11 @@ class MuscleSet:
         gait2392 muscles lumped into each actuator.
     geometry_scale : float
         Uniform scale already applied to the lengths (1 for the 1.80 m Delp leg).
-    max_contraction_velocity_Lopt_per_s : float
-        Common maximum contraction velocity (Zajac 1989: 10 Lopt/s).
-    tendon_strain_at_peak_force : float
-        Common tendon strain at peak isometric force (Zajac 1989: 0.033).
+
+    Notes
+    -----
+    The constants common to all muscles (maximum contraction velocity, tendon strain at peak force, ...) are not
+    here: they are curve constants, read once from the file's ``curves`` record (:func:`load_hill_curves`).
     """
 
     names: tuple
@@ -178,8 +172,6 @@ class MuscleSet:
     pennation_at_optimal_rad: np.ndarray
     components: tuple
     geometry_scale: float = 1.0
-    max_contraction_velocity_Lopt_per_s: float = MAX_CONTRACTION_VELOCITY_LOPT_PER_S
-    tendon_strain_at_peak_force: float = TENDON_STRAIN_AT_PEAK_FORCE
 
     @classmethod
     def neptune_hull_1998(cls, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
@@ -287,15 +279,12 @@ class MuscleSet:
             if not np.all(np.isfinite(arr)) or np.any(arr < 0):
                 raise UserInputError("expected finite non-negative numbers", path=path, key=f"{where}.*.{key}")
             cols[key] = arr
-        common = rec.get("curves", {}).get("common", {})
         return cls(names=MUSCLE_NAMES, groups=groups,
                    peak_isometric_force_N=readonly_array(cols["peak_isometric_force_N"]),
                    optimal_fiber_length_m=readonly_array(cols["optimal_fiber_length_m"] * geometry_scale),
                    tendon_slack_length_m=readonly_array(cols["tendon_slack_length_m"] * geometry_scale),
                    pennation_at_optimal_rad=readonly_array(np.radians(cols["pennation_at_optimal_deg"])),
-                   components=tuple(tuple(a["components"]) for a in acts), geometry_scale=float(geometry_scale),
-                   max_contraction_velocity_Lopt_per_s=float(common.get("max_contraction_velocity_lopt_s",
-                                                                        MAX_CONTRACTION_VELOCITY_LOPT_PER_S)))
+                   components=tuple(tuple(a["components"]) for a in acts), geometry_scale=float(geometry_scale))
 
     def __len__(self) -> int:
         return len(self.names)
