@@ -14,8 +14,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS, MUSCLE_NAMES, QUANTITY_UNITS, TRACKED_QUANTITIES
+from cyclecli.conventions import (
+    EMG_GROUP_OF,
+    EXCITATION_GROUPS,
+    MUSCLE_GROUPS,
+    MUSCLE_NAMES,
+    QUANTITY_UNITS,
+    TRACKED_QUANTITIES,
+)
 from cyclecli.io.tables import write_table
+from cyclecli.optimize.criteria import RMS_ROWS
 
 GRID_DEG = np.arange(100) * 3.6
 
@@ -114,14 +122,11 @@ def write_result(folder, criterion, *, error_scale=1.0, excitations=None, rms_ov
         d = tracking[tracking["quantity"] == q]
         rms[q] = float(np.sqrt(np.mean((d["simulated"] - d["target_mean"]) ** 2)))
     diffs = []
-    emg_of = {"GMAX": "GMAX", "VAS": "VAS", "HAMS": "HAMS", "SOL": "SOL", "BFsh": "HAMS", "GAS": "GAS",
-              "RF": "RF", "TA": "TA"}
-    for g, eg in emg_of.items():
+    for g, eg in EMG_GROUP_OF.items():
         on, off, _ = ex[g]
         diffs += [(on - EMG_TIMING[eg][0] + 180.0) % 360.0 - 180.0, (off - EMG_TIMING[eg][2] + 180.0) % 360.0 - 180.0]
     rms["emg_timing"] = float(np.sqrt(np.mean(np.square(diffs))))
-    order = ["pedal_angle", "pedal_force_x", "pedal_force_y", "crank_torque", "hip_moment", "knee_moment",
-             "ankle_moment", "emg_timing"]
+    order = list(RMS_ROWS)
     rms["total"] = sum(rms[k] for k in order)
     rms.update(rms_override or {})
     units = {**QUANTITY_UNITS, "emg_timing": "deg", "total": ""}

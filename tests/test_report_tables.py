@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import logging
 import math
 from pathlib import Path
@@ -17,6 +18,7 @@ from cyclecli.errors import UserInputError
 from cyclecli.io.tables import read_table, write_table
 from cyclecli.report.results import read_results, read_targets
 from cyclecli.report.tables import (
+    PAPER_TABLE2_FILE,
     PHYSICAL_ROWS,
     TABLE2_ROWS,
     build_table2,
@@ -179,6 +181,8 @@ def test_paper_table2_transcription_is_consistent():
     """The typed transcription: totals are the column sums (to the paper's rounding), 7 criteria, 9 rows."""
     paper = read_paper_table2()
     assert paper.criteria == ("J1", "J2", "J3", "J4", "J5", "J6", "J7")
+    transcribed = (importlib.resources.files("cyclecli") / "data" / PAPER_TABLE2_FILE).read_text().splitlines()
+    assert tuple(line.split(",")[0] for line in transcribed[1:]) == TABLE2_ROWS  # one row list, the paper's order
     for c in paper.criteria:
         rows = sum(paper.value(r, c) for r in TABLE2_ROWS[:-1])
         assert rows == pytest.approx(paper.value("total", c), abs=0.15)

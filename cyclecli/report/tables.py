@@ -43,11 +43,12 @@ from cyclecli.report.results import CriterionResult, Targets
 
 logger = logging.getLogger(__name__)
 
-QUANTITY_ROWS = RMS_ROWS
-"""The eight rows of Table 2 (seven tracked quantities and the EMG timing), in the paper's order."""
-TABLE2_ROWS = (*QUANTITY_ROWS, "total")
-"""Rows of the normalised forms and of the paper's Table 2: the eight rows and their sum."""
-PHYSICAL_ROWS = (*QUANTITY_ROWS, *PHYSICAL_SUBTOTALS)
+TABLE2_ROWS = (*RMS_ROWS, "total")
+"""Rows of the normalised forms and of the paper's Table 2: the eight rows of
+:data:`cyclecli.optimize.criteria.RMS_ROWS` (seven tracked quantities and the EMG timing, in the paper's order; the
+one definition) and their sum. The transcription ``neptune_hull_1998_table2.csv`` lists them in this order (tested
+against the paper's text)."""
+PHYSICAL_ROWS = (*RMS_ROWS, *PHYSICAL_SUBTOTALS)
 """Rows of the physical form: the eight rows and one sub-total per unit."""
 NORMALISED_FORMS = (RmsForm.PCT_OF_RANGE, RmsForm.SD_UNITS)
 
