@@ -93,24 +93,25 @@ LAWSON_ITERATIONS = 40
 LAWSON_SCREEN = 2.5
 """Lawson refinement is tried only when the plain least-squares score is within this factor of acceptable."""
 
-# (actuator name, group, gait2392 components) in the model team's order
-ACTUATORS = (
-    ("iliacus", "PSOAS", ("iliacus_r",)),
-    ("psoas", "PSOAS", ("psoas_r",)),
-    ("gluteus_maximus", "GMAX", ("glut_max1_r", "glut_max2_r", "glut_max3_r")),
-    ("adductor_magnus", "GMAX", ("add_mag1_r", "add_mag2_r", "add_mag3_r")),
-    ("vastus_medialis", "VAS", ("vas_med_r",)),
-    ("vastus_intermedius", "VAS", ("vas_int_r",)),
-    ("vastus_lateralis", "VAS", ("vas_lat_r",)),
-    ("medial_hamstrings", "HAMS", ("semimem_r", "semiten_r")),
-    ("biceps_femoris_long", "HAMS", ("bifemlh_r",)),
-    ("soleus", "SOL", ("soleus_r",)),
-    ("other_plantarflexors", "SOL", ("tib_post_r", "flex_dig_r", "flex_hal_r", "per_brev_r", "per_long_r")),
-    ("biceps_femoris_short", "BFsh", ("bifemsh_r",)),
-    ("gastrocnemius", "GAS", ("med_gas_r", "lat_gas_r")),
-    ("rectus_femoris", "RF", ("rect_fem_r",)),
-    ("tibialis_anterior", "TA", ("tib_ant_r",)),
-)
+ACTUATOR_COMPONENTS = {
+    "iliacus": ("iliacus_r",),
+    "psoas": ("psoas_r",),
+    "gluteus_maximus": ("glut_max1_r", "glut_max2_r", "glut_max3_r"),
+    "adductor_magnus": ("add_mag1_r", "add_mag2_r", "add_mag3_r"),
+    "vastus_medialis": ("vas_med_r",),
+    "vastus_intermedius": ("vas_int_r",),
+    "vastus_lateralis": ("vas_lat_r",),
+    "medial_hamstrings": ("semimem_r", "semiten_r"),
+    "biceps_femoris_long": ("bifemlh_r",),
+    "soleus": ("soleus_r",),
+    "other_plantarflexors": ("tib_post_r", "flex_dig_r", "flex_hal_r", "per_brev_r", "per_long_r"),
+    "biceps_femoris_short": ("bifemsh_r",),
+    "gastrocnemius": ("med_gas_r", "lat_gas_r"),
+    "rectus_femoris": ("rect_fem_r",),
+    "tibialis_anterior": ("tib_ant_r",),
+}
+"""gait2392 muscles lumped into each actuator of :data:`cyclecli.conventions.MUSCLE_NAMES` (its group:
+:data:`cyclecli.conventions.MUSCLE_GROUPS`)."""
 
 
 NH98_TABLE1 = {
@@ -274,7 +275,8 @@ def simm_parameters(reference: dict, /) -> dict:
 def actuator_records(params: dict, /) -> list:
     """The 15 lumped actuators: components, force weights and lumped Delp (1990) parameters."""
     out = []
-    for name, group, comps in ACTUATORS:
+    for name, group in zip(MUSCLE_NAMES, MUSCLE_GROUPS, strict=True):
+        comps = ACTUATOR_COMPONENTS[name]
         f = np.array([params[c]["peak_isometric_force_N"] for c in comps], dtype=float)
         w = f / f.sum()
 
@@ -462,9 +464,9 @@ def build(reference_path, /) -> dict:
     skel = skeleton_record(reference)
     params = simm_parameters(reference)
     actuators = actuator_records(params)
-    if tuple(a["name"] for a in actuators) != MUSCLE_NAMES or tuple(a["group"] for a in actuators) != MUSCLE_GROUPS:
-        raise RuntimeError("ACTUATORS disagrees with conventions.MUSCLE_NAMES / MUSCLE_GROUPS")
-    paths = {c: _path_record(reference["muscles"][c]) for _, _, comps in ACTUATORS for c in comps}
+    if set(ACTUATOR_COMPONENTS) != set(MUSCLE_NAMES):
+        raise RuntimeError("ACTUATOR_COMPONENTS must have one entry per conventions.MUSCLE_NAMES")
+    paths = {c: _path_record(reference["muscles"][c]) for n in MUSCLE_NAMES for c in ACTUATOR_COMPONENTS[n]}
     skeleton = skeleton_from_record(skel)
     polys = {}
     for act in actuators:
