@@ -75,7 +75,7 @@ def test_simulate_batch_and_report_give_the_same_muscle_work(model):
     from cyclecli.io.excitations import read_excitations
     from cyclecli.io.optimize_results import simulation_table
     from cyclecli.model.model import DEFAULT_MODEL_FILE
-    from cyclecli.report.figures import _muscle_curves, negative_work_J
+    from cyclecli.report.figures import negative_work_J
 
     x = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml").to_vector()
     sim = S.simulate(model, ExcitationPattern.from_vector(x), integrator="rk4")
@@ -90,9 +90,11 @@ def test_simulate_batch_and_report_give_the_same_muscle_work(model):
     np.testing.assert_allclose(batch.negative_work_J[0], last["negative_work_J"], rtol=1e-9, atol=1e-9)
     assert np.all(last["negative_work_J"] <= 0) and np.all(last["positive_work_J"] >= 0)
     # the report integrates the fibre power of simulation.parquet with the same function
-    curves = _muscle_curves(simulation_table(last))
-    for k, (_g, _a, t, _f, p) in enumerate(curves.values()):
-        assert negative_work_J(t, p) == pytest.approx(float(last["negative_work_J"][k]), rel=1e-9, abs=1e-9)
+    table = simulation_table(last)
+    for k, m in enumerate(dict.fromkeys(table["muscle"])):  # muscles in file order, samples by crank angle
+        d = table[table["muscle"] == m].sort_values("crank_angle_deg")
+        got = negative_work_J(d["time_s"].to_numpy(float), d["fiber_power_W"].to_numpy(float))
+        assert got == pytest.approx(float(last["negative_work_J"][k]), rel=1e-9, abs=1e-9)
     # independent route: the full-resolution history (every integration step) of the last revolution
     hist = sim.history
     cm = S.compile_model(model)

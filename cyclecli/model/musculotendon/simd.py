@@ -99,22 +99,9 @@ def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm
     The same equations as the scalar kernels of
     :mod:`cyclecli.model.musculotendon.kernels` (NH98 eq. 1 with the Schutte damping), written without branches
     (every branch is computed and the valid one selected) and with :func:`exp_poly`, so that the loop runs
-    four muscles per AVX2 instruction. Agrees with the scalar kernel to about 1e-14 relative (tested).
-
-    Parameters
-    ----------
-    n : int
-        Number of muscles.
-    lmt_m : ndarray, 2-D
-        Musculotendon lengths at ``lmt_m[lmt_row, lmt_offset + i]``.
-    y : ndarray
-        State vector: fibre length of muscle i at ``y[lm_offset + i]``, activation at ``y[a_offset + i]``.
-    muscle_params : ndarray, shape (n, 4)
-        :func:`pack_muscle_parameters` table, best in Fortran order (each column contiguous).
-    curve_params : ndarray
-        :meth:`HillCurves.as_array`; damping must be > 0 (checked by the caller).
-    out : ndarray, 2-D
-        ``out[force_row, i]`` = tendon force, ``out[velocity_row, i]`` = fibre velocity.
+    four muscles per AVX2 instruction. Checked against the scalar kernels and the numpy reference (force to
+    1e-12 relative, force balance to 1e-12 F0: tests/test_model_musculotendon_reference.py).
+    Arguments as :func:`tendon_forces_and_fiber_velocities_into`; the damping must be > 0.
     """
     p = curve_params
     beta = p[C_DAMPING]
@@ -184,9 +171,25 @@ def tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH, _nrt=False)
 def tendon_forces_and_fiber_velocities_into(n, lmt_m, lmt_row, lmt_offset, y, lm_offset, a_offset, muscle_params,
                                             curve_params, out, force_row, velocity_row):
-    """Tendon force (N) and fibre velocity (m/s) of ``n`` muscles, arguments as
-    :func:`tendon_forces_and_fiber_velocities_simd`: the vectorised loop when the damping is positive, otherwise
+    """Tendon force (N) and fibre velocity (m/s) of ``n`` muscles: the musculotendon step of the right-hand side.
+
+    The vectorised loop :func:`tendon_forces_and_fiber_velocities_simd` when the damping is positive, otherwise
     the scalar kernel (whose force-velocity inversion handles the undamped limits).
+
+    Parameters
+    ----------
+    n : int
+        Number of muscles.
+    lmt_m : ndarray, 2-D
+        Musculotendon lengths at ``lmt_m[lmt_row, lmt_offset + i]``.
+    y : ndarray
+        State vector: fibre length of muscle i at ``y[lm_offset + i]``, activation at ``y[a_offset + i]``.
+    muscle_params : ndarray, shape (n, 4)
+        :func:`pack_muscle_parameters` table, best in Fortran order (each column contiguous).
+    curve_params : ndarray
+        :meth:`HillCurves.as_array`.
+    out : ndarray, 2-D
+        ``out[force_row, i]`` = tendon force, ``out[velocity_row, i]`` = fibre velocity.
     """
     if curve_params[C_DAMPING] > 0.0:
         tendon_forces_and_fiber_velocities_simd(n, lmt_m, lmt_row, lmt_offset, y, lm_offset, a_offset, muscle_params,
