@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cyclecli.model import musculotendon as M
-from cyclecli.model.musculotendon.implicit import fiber_lengths_implicit_step
+from cyclecli.model.musculotendon import experimental as X
 
 CURVES = M.HillCurves.thelen2003()  # the closed forms tested here; SIMM curves: test_model_muscle_curves.py
 P = CURVES.as_array()
@@ -297,7 +297,7 @@ def test_fiber_velocity_derivatives_match_finite_differences():
     a = rng.uniform(0.0, 1.0, n)
     f, v = np.empty(n), np.empty(n)
     dl, dmt = np.empty(n), np.empty(n)
-    M.tendon_force_fiber_velocity_and_stiffness(lmt, lm, a, mp, P, f, v, dl, dmt)
+    X.tendon_force_fiber_velocity_and_stiffness(lmt, lm, a, mp, P, f, v, dl, dmt)
     f_ref, v_ref = _run_kernel(lmt, lm, a, mp)
     np.testing.assert_array_equal(f, f_ref)
     np.testing.assert_array_equal(v, v_ref)
@@ -391,7 +391,7 @@ def test_implicit_fibre_step_is_stable_where_explicit_rk4_is_not(max_iter):
     leq = M.equilibrium_fiber_lengths(lmt, a, muscle_params=mp, curve_params=P)[0]
     assert leq == pytest.approx(1.4 * lo, rel=1e-9)
     f, v, dl, dmt = (np.empty(1) for _ in range(4))
-    M.tendon_force_fiber_velocity_and_stiffness(lmt, np.array([leq]), a, mp, P, f, v, dl, dmt)
+    X.tendon_force_fiber_velocity_and_stiffness(lmt, np.array([leq]), a, mp, P, f, v, dl, dmt)
     h = 1e-3
     assert dl[0] * h < -2.79  # outside the RK4 stability interval
 
@@ -407,7 +407,7 @@ def test_implicit_fibre_step_is_stable_where_explicit_rk4_is_not(max_iter):
         k3 = vel(x_rk + 0.5 * h * k2)
         k4 = vel(x_rk + h * k3)
         x_rk += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        fiber_lengths_implicit_step(lmt, x_arr, a, h, mp, P, x_arr, max_iter=max_iter)
+        X.fiber_lengths_implicit_step(lmt, x_arr, a, h, mp, P, x_arr, max_iter=max_iter)
     assert abs(x_rk - leq) > 10 * 1e-3 * lo  # explicit RK4 at 1 ms drifts away
     assert abs(x_arr[0] - leq) < 1e-12 * lo  # backward Euler relaxes onto the equilibrium
 
@@ -420,7 +420,7 @@ def test_implicit_fibre_step_with_a_huge_step_lands_on_equilibrium():
     a = rng.uniform(0.0, 1.0, n)
     leq = M.equilibrium_fiber_lengths(lmt, a, muscle_params=mp, curve_params=P)
     x = leq * rng.uniform(0.95, 1.05, n)
-    fiber_lengths_implicit_step(lmt, x, a, 1e6, mp, P, x)
+    X.fiber_lengths_implicit_step(lmt, x, a, 1e6, mp, P, x)
     np.testing.assert_allclose(x, leq, rtol=1e-7)
 
 
@@ -450,7 +450,7 @@ def test_implicit_fibre_step_converges_at_first_order(max_iter):
         dt = t_end / n_steps
         x = y0.copy()
         for k in range(1, n_steps + 1):
-            fiber_lengths_implicit_step(np.array([lmt(k * dt)]), x, np.array([act(k * dt)]), dt, mp, P, x,
+            X.fiber_lengths_implicit_step(np.array([lmt(k * dt)]), x, np.array([act(k * dt)]), dt, mp, P, x,
                                           max_iter=max_iter)
         errs.append(abs(x[0] - ref))
     assert errs[0] < 2e-4 * 0.09
@@ -498,7 +498,7 @@ def test_active_fibre_of_a_slack_musculotendon_stops_at_its_minimum_length():
     assert leq[0] == pytest.approx(stop, rel=1e-12)
     x = np.array([0.9 * lo])
     for _ in range(50):
-        fiber_lengths_implicit_step(lmt, x, np.array([1.0]), 0.01, mp, P, x)
+        X.fiber_lengths_implicit_step(lmt, x, np.array([1.0]), 0.01, mp, P, x)
         assert x[0] >= stop * (1 - 1e-12)
     assert x[0] == pytest.approx(stop, rel=1e-9)
     # lengthening away from the stop is free

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from cyclecli.model import musculotendon as M
+from cyclecli.model.musculotendon import experimental as X
 from cyclecli.model.musculotendon.data import DEFAULT_DATA_FILE
 from cyclecli.model.splines import simm_spline_table, spline_values
 
@@ -139,7 +140,7 @@ def test_compiled_kernels_agree_with_the_numpy_route():
     np.testing.assert_allclose(out[1], vel, rtol=1e-10, atol=1e-12)
     for i in range(0, n, 97):
         fi, vi = M.tendon_force_and_fiber_velocity_one(lmt[i], lm[i], a[i], *mp[i], P)
-        fs, vs, _, _ = M.tendon_force_fiber_velocity_and_stiffness_one(lmt[i], lm[i], a[i], *mp[i], P)
+        fs, vs, _, _ = X.tendon_force_fiber_velocity_and_stiffness_one(lmt[i], lm[i], a[i], *mp[i], P)
         assert fi == force[i] and vi == vel[i] and fs == force[i] and vs == vel[i]
 
 
@@ -147,7 +148,7 @@ def test_stiffness_kernel_matches_finite_differences():
     n = 400
     mp, lmt, lm, a = _random_muscles(n, seed=4)
     f, v, dv, dvmt = (np.empty(n) for _ in range(4))
-    M.tendon_force_fiber_velocity_and_stiffness(lmt, lm, a, mp, P, f, v, dv, dvmt)
+    X.tendon_force_fiber_velocity_and_stiffness(lmt, lm, a, mp, P, f, v, dv, dvmt)
     hstep = 1e-8
     fp, vp, fm_, vm_ = (np.empty(n) for _ in range(4))
     M.tendon_force_and_fiber_velocity(lmt, lm + hstep, a, mp, P, fp, vp)

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from cyclecli.model import musculotendon as M
+from cyclecli.model.musculotendon import experimental as X
 from cyclecli.model.musculotendon.kernels import (
     active_fl_one,
     force_velocity_one,
@@ -108,11 +109,11 @@ def _all_routes(mp, lmt, lm, act, p):
     routes.append(("tendon_force_and_fiber_velocity", f, v))
     one = np.array([M.tendon_force_and_fiber_velocity_one(lmt[i], lm[i], act[i], *mp[i], p) for i in range(n)])
     routes.append(("tendon_force_and_fiber_velocity_one", one[:, 0], one[:, 1]))
-    stiff = np.array([M.tendon_force_fiber_velocity_and_stiffness_one(lmt[i], lm[i], act[i], *mp[i], p)
+    stiff = np.array([X.tendon_force_fiber_velocity_and_stiffness_one(lmt[i], lm[i], act[i], *mp[i], p)
                       for i in range(n)])
     routes.append(("tendon_force_fiber_velocity_and_stiffness_one", stiff[:, 0], stiff[:, 1]))
     fa, va, d1, d2 = (np.empty(n) for _ in range(4))
-    M.tendon_force_fiber_velocity_and_stiffness(lmt, lm, act, mp, p, fa, va, d1, d2)
+    X.tendon_force_fiber_velocity_and_stiffness(lmt, lm, act, mp, p, fa, va, d1, d2)
     routes.append(("tendon_force_fiber_velocity_and_stiffness", fa, va))
     y = np.concatenate([lm, act])
     out = np.zeros((2, n))

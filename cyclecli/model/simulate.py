@@ -59,7 +59,8 @@ from cyclecli.model.kinematics import ANKLE, HIP, KNEE, N_POINTS, PEDAL, initial
 from cyclecli.model.musclegeometry import horner_codes, load_muscle_geometry, mtu_length_and_moment_arms_into
 from cyclecli.model.musculotendon.data import MuscleSet, model_curve_parameters
 from cyclecli.model.musculotendon.equilibrium import equilibrium_fiber_lengths
-from cyclecli.model.musculotendon.kernels import project_onto_hard_stop, tendon_force_fiber_velocity_and_stiffness_one
+from cyclecli.model.musculotendon.experimental import tendon_force_fiber_velocity_and_stiffness_one
+from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
 from cyclecli.model.musculotendon.parameters import MP_THICKNESS, pack_muscle_parameters
 from cyclecli.model.musculotendon.simd import tendon_forces_and_fiber_velocities_into
 from cyclecli.model.tabulation import (

@@ -8,13 +8,13 @@
 * :mod:`~cyclecli.model.musculotendon.data`: the model data (the muscle data file's parameter tables
   :class:`MuscleSet` and curve record :func:`load_hill_curves`) and :func:`model_curve_parameters`, the one
   place where the compiled model takes its curve constants.
-* :mod:`~cyclecli.model.musculotendon.kernels`: the compiled scalar route (undamped limit, Jacobian slopes for
-  Radau, result records).
+* :mod:`~cyclecli.model.musculotendon.kernels`: the compiled scalar route (undamped limit, result records,
+  equilibrium).
 * :mod:`~cyclecli.model.musculotendon.simd`: the compiled branch-free loop of the default right-hand side.
 * :mod:`~cyclecli.model.musculotendon.equilibrium`: initial fibre lengths.
 * :mod:`~cyclecli.model.musculotendon.power`: power sign rule and positive / negative work.
-* :mod:`~cyclecli.model.musculotendon.implicit`: experimental backward-Euler fibre step (not imported here, not
-  on any default path).
+* :mod:`~cyclecli.model.musculotendon.experimental`: analytic fibre-velocity slopes (read only by the experimental
+  ROS2/ETDRK4 integrators) and the backward-Euler fibre step (used by no integrator); not imported here.
 
 The two compiled variants (scalar and SIMD) are tested against the numpy reference on every branch
 (tests/test_model_musculotendon_reference.py). This package namespace offers the public names of the modules
@@ -51,8 +51,6 @@ from cyclecli.model.musculotendon.kernels import (
     spline_packed,
     tendon_force_and_fiber_velocity,
     tendon_force_and_fiber_velocity_one,
-    tendon_force_fiber_velocity_and_stiffness,
-    tendon_force_fiber_velocity_and_stiffness_one,
 )
 from cyclecli.model.musculotendon.parameters import (
     C_DAMPING,
@@ -82,7 +80,6 @@ __all__ = [
     "equilibrium_fiber_lengths",
     "fiber_velocity_norm", "musculotendon_outputs", "project_onto_hard_stop", "spline_packed",
     "tendon_force_and_fiber_velocity", "tendon_force_and_fiber_velocity_one",
-    "tendon_force_fiber_velocity_and_stiffness", "tendon_force_fiber_velocity_and_stiffness_one",
     "C_DAMPING", "C_KIND", "C_VMAX", "MP_OPTIMAL_FIBER_LENGTH", "MP_PEAK_FORCE", "MP_TENDON_SLACK_LENGTH",
     "MP_THICKNESS", "N_MUSCLE_PARAMS", "muscle_table_from_set", "pack_muscle_parameters",
     "fiber_power_W", "musculotendon_power_W", "positive_negative_work_J",

@@ -3,22 +3,22 @@ r"""Compiled (numba) musculotendon kernels: the scalar route of the equations of
 
 One compiled evaluation of the curves, per muscle and with branches (:func:`tendon_force_norm_one`,
 :func:`active_fl_one`, :func:`passive_fl_one`, :func:`force_velocity_one`, the closed-form force-velocity
-inversion, :func:`spline_packed` for the SIMM splines), and the entry points built on it:
+inversion, :func:`spline_packed` for the SIMM splines, :func:`musculotendon_one` for one muscle), and the entry
+points built on it:
 
-* :func:`tendon_force_and_fiber_velocity_one`: one muscle, scalars in and out. The default hot path uses it
-  only in the undamped limit (damping 0, where the branch-free loop of :mod:`~cyclecli.model.musculotendon.simd`
+* :func:`tendon_force_and_fiber_velocity_one`: one muscle, scalars in and out. The default right-hand side uses
+  it in the undamped limit (damping 0, where the branch-free loop of :mod:`~cyclecli.model.musculotendon.simd`
   does not apply); :func:`tendon_force_and_fiber_velocity` is the same over arrays, for tables and tests.
-* :func:`tendon_force_fiber_velocity_and_stiffness_one` (and the array form): the same plus the analytic
-  slopes ``d(dl_M/dt)/dl_M`` and ``d(dl_M/dt)/dl_MT``, for the Radau integrator's Jacobian.
 * :func:`musculotendon_outputs`: the full record (force components, pennation) for result tables.
 * :func:`project_onto_hard_stop`: the fibre-length invariant of the fixed-step integrators.
 
-Which compiled variants remain, and why: this scalar route (undamped limit, stiffness, outputs, equilibrium
-:mod:`~cyclecli.model.musculotendon.equilibrium`) and the branch-free SIMD loop of
-:mod:`~cyclecli.model.musculotendon.simd` (the default right-hand side: four muscles per AVX2 instruction, the
-speed the bench measures). Both are checked against the numpy reference of
+Which compiled variants remain, and why: this scalar route (undamped limit, output records, the equilibrium of
+:mod:`~cyclecli.model.musculotendon.equilibrium`, and the base of the experimental slopes) and the branch-free
+SIMD loop of :mod:`~cyclecli.model.musculotendon.simd` (the default right-hand side: four muscles per AVX2
+instruction, the speed the bench measures). Both are checked against the numpy reference of
 :mod:`~cyclecli.model.musculotendon.curves` on every branch (tests/test_model_musculotendon_reference.py).
-The experimental backward-Euler fibre step lives apart, in :mod:`~cyclecli.model.musculotendon.implicit`.
+The analytic slopes (read only by the experimental ROS2/ETDRK4 integrators) and the backward-Euler fibre step
+live apart, in :mod:`~cyclecli.model.musculotendon.experimental`.
 
 The kernels read the per-muscle table and the curve-parameter vector of
 :mod:`cyclecli.model.musculotendon.parameters` by their named slots.
@@ -74,8 +74,8 @@ __all__ = [
     "fiber_velocity_norm",
     "tendon_force_and_fiber_velocity",
     "tendon_force_and_fiber_velocity_one",
-    "tendon_force_fiber_velocity_and_stiffness",
-    "tendon_force_fiber_velocity_and_stiffness_one",
+    "along_tendon_one",
+    "musculotendon_one",
     "project_onto_hard_stop",
     "musculotendon_outputs",
 ]
@@ -175,16 +175,6 @@ def active_fl_one(ln, p):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _active_fl_slope(ln, p):
-    """Slope d f_L / d l of the active force-length curve; 0 where the SIMM spline is clipped at 0."""
-    if p[C_KIND] > 0.5:
-        v, dv = spline_packed(p, int(p[C_AFL_OFF]), int(p[C_AFL_N]), ln)
-        return dv if v > 0.0 else 0.0
-    x = ln - 1.0
-    return -2.0 * x * p[C_FL_INV_WIDTH] * math.exp(-x * x * p[C_FL_INV_WIDTH])
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def passive_fl_one(ln, p):
     """``scale (exp(rate (max(l, floor) - 1)) - shift)``: Thelen (floor 1, shift 1) or SIMM (shift 0)."""
     if ln <= p[C_PE_FLOOR]:
@@ -204,7 +194,7 @@ def force_velocity_one(v, p):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _along_tendon(lm, h, p):
+def along_tendon_one(lm, h, p):
     """(fibre length projected on the tendon, cos(alpha)) for constant thickness h, alpha <= alpha_max."""
     lm_min = h * p[C_INV_SIN_MAX]
     if lm_min < 1e-9:  # unpennated fibre: keep cos(alpha) = 1 defined even for a (non-physical) zero length
@@ -215,9 +205,9 @@ def _along_tendon(lm, h, p):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _mt_kernel(lmt, lm, a, f0, lo, lts, h, p):
+def musculotendon_one(lmt, lm, a, f0, lo, lts, h, p):
     """One muscle: (tendon force N, fibre velocity m/s, cos alpha, f_L, f_PE)."""
-    x, cosa = _along_tendon(lm, h, p)
+    x, cosa = along_tendon_one(lm, h, p)
     strain = (lmt - x - lts) / lts
     ft = tendon_force_norm_one(strain, p)
     ln = lm / lo
@@ -288,9 +278,10 @@ def tendon_force_and_fiber_velocity(lmt_m, lm_m, activation, muscle_params, curv
     """
     n = lmt_m.shape[0]
     for i in range(n):
-        ft, v, _, _, _ = _mt_kernel(lmt_m[i], lm_m[i], activation[i], muscle_params[i, MP_PEAK_FORCE],
-                                    muscle_params[i, MP_OPTIMAL_FIBER_LENGTH], muscle_params[i, MP_TENDON_SLACK_LENGTH],
-                                    muscle_params[i, MP_THICKNESS], curve_params)
+        ft, v, _, _, _ = musculotendon_one(lmt_m[i], lm_m[i], activation[i], muscle_params[i, MP_PEAK_FORCE],
+                                           muscle_params[i, MP_OPTIMAL_FIBER_LENGTH],
+                                           muscle_params[i, MP_TENDON_SLACK_LENGTH], muscle_params[i, MP_THICKNESS],
+                                           curve_params)
         force_out_N[i] = ft
         vm_out_m_s[i] = v
 
@@ -303,17 +294,9 @@ def tendon_force_and_fiber_velocity_one(lmt_m, lm_m, activation, peak_force_N, o
     The compiled right-hand side calls this per muscle with scalars, so that no array views (and their
     reference counting) are created per call. Same equations as the array kernel (NH98 eq. 1).
     """
-    ft, v, _, _, _ = _mt_kernel(lmt_m, lm_m, activation, peak_force_N, optimal_fiber_length_m, tendon_slack_length_m,
-                                thickness_m, curve_params)
+    ft, v, _, _, _ = musculotendon_one(lmt_m, lm_m, activation, peak_force_N, optimal_fiber_length_m,
+                                       tendon_slack_length_m, thickness_m, curve_params)
     return ft, v
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH, _nrt=False)
-def tendon_force_fiber_velocity_and_stiffness_one(lmt_m, lm_m, activation, peak_force_N, optimal_fiber_length_m,
-                                                  tendon_slack_length_m, thickness_m, curve_params):
-    """Scalar form of :func:`tendon_force_fiber_velocity_and_stiffness`: ``(F_T, dl_M/dt, d/dl_M, d/dl_MT)``."""
-    return _mt_kernel_with_slopes(lmt_m, lm_m, activation, peak_force_N, optimal_fiber_length_m,
-                                  tendon_slack_length_m, thickness_m, curve_params)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -332,128 +315,12 @@ def project_onto_hard_stop(n, y, lm_offset, muscle_params, curve_params):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _tendon_slope_norm(strain, p):
-    """Slope of the tendon curve, d f_T / d strain."""
-    if strain <= 0.0:
-        return 0.0
-    if p[C_KIND] > 0.5:
-        return spline_packed(p, int(p[C_T_OFF]), int(p[C_T_N]), strain)[1]
-    et = p[C_T_EPS_TOE]
-    if strain <= et:
-        k = p[C_T_K_TOE]
-        return p[C_T_F_TOE] * k / et * math.exp(k * strain / et) * p[C_T_TOE_DENOM_INV]
-    return p[C_T_K_LIN]
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _force_velocity_slope(v, p):
-    """Slope of the force-velocity curve, d f_V / d v (normalised velocity)."""
-    if v < -1.0:
-        return 0.0
-    if v <= 0.0:
-        A = p[C_FV_A]
-        q = 1.0 - v / A
-        return (1.0 + 1.0 / A) / (q * q)
-    d = p[C_FV_ECC_D]
-    w = v + d
-    return d * (p[C_FV_ECC_MAX] - 1.0) / (w * w)
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def tendon_force_fiber_velocity_and_stiffness(lmt_m, lm_m, activation, muscle_params, curve_params, force_out_N,
-                                              vm_out_m_s, dvm_dlm_out_per_s, dvm_dlmt_out_per_s):
-    r"""As :func:`tendon_force_and_fiber_velocity`, plus the partial derivatives of the fibre velocity.
-
-    For implicit or linearly implicit (Rosenbrock) integration of the fibre states and for choosing explicit
-    step sizes: each fibre velocity depends on its own fibre length only, so :math:`\partial\dot l_M/\partial
-    l_M` is the (diagonal) muscle block of the Jacobian, and :math:`\partial\dot l_M/\partial l_{MT}` couples it
-    to the joint angles through the moment arms.
-
-    Parameters
-    ----------
-    lmt_m, lm_m, activation, muscle_params, curve_params, force_out_N, vm_out_m_s
-        As :func:`tendon_force_and_fiber_velocity`.
-    dvm_dlm_out_per_s : ndarray, shape (n,)
-        Filled with :math:`\partial\dot l_M/\partial l_M` (1/s, negative: the fibre state is stable).
-    dvm_dlmt_out_per_s : ndarray, shape (n,)
-        Filled with :math:`\partial\dot l_M/\partial l_{MT}` (1/s).
-
-    Notes
-    -----
-    Implicit function theorem on :math:`H(\tilde v, l_M) = c f_V(\tilde v) + \beta\tilde v - g = 0` with
-    :math:`c = a f_L`, :math:`g = f_T/\cos\alpha - f_{PE}`:
-    :math:`\partial\tilde v/\partial l = (g_l - c_l f_V)/(c f_V' + \beta)`, where with constant thickness
-    :math:`\partial(l_M\cos\alpha)/\partial l_M = 1/\cos\alpha` and
-    :math:`\partial\cos\alpha/\partial l_M = h^2/(l_M^3\cos\alpha)`. Below the pennation limit the projected
-    length is frozen, so only the fibre-length dependence of the curves remains. Where the damping is zero and
-    the velocity lies below -v_max the derivative is undefined and 0 is returned.
-    """
-    n = lmt_m.shape[0]
-    for i in range(n):
-        ft, v, dv_dl, dv_dlmt = _mt_kernel_with_slopes(
-            lmt_m[i], lm_m[i], activation[i], muscle_params[i, MP_PEAK_FORCE],
-            muscle_params[i, MP_OPTIMAL_FIBER_LENGTH], muscle_params[i, MP_TENDON_SLACK_LENGTH],
-            muscle_params[i, MP_THICKNESS], curve_params)
-        force_out_N[i] = ft
-        vm_out_m_s[i] = v
-        dvm_dlm_out_per_s[i] = dv_dl
-        dvm_dlmt_out_per_s[i] = dv_dlmt
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _mt_kernel_with_slopes(lmt, lm, a, f0, lo, lts, h, p):
-    """One muscle: (F_T N, v_M m/s, d v_M / d l_M 1/s, d v_M / d l_MT 1/s)."""
-    vmax = p[C_VMAX]
-    beta = p[C_DAMPING]
-    ft, v, cosa, fl, fpe = _mt_kernel(lmt, lm, a, f0, lo, lts, h, p)
-    if v == 0.0 and lm <= p[C_MIN_LEN] * lo:  # at the hard stop (or exactly isometric there): frozen
-        return ft, v, 0.0, 0.0
-    ftn = ft / f0
-    vn = v / (vmax * lo)
-    # tendon slope from the force already computed (no second exp): in the toe, f' = k/eps_t (f + F_t/(e^k - 1))
-    et = p[C_T_EPS_TOE]
-    if ftn <= 0.0:
-        kt = 0.0
-    elif p[C_KIND] > 0.5:
-        xt, _ = _along_tendon(lm, h, p)
-        kt = _tendon_slope_norm((lmt - xt - lts) / lts, p)
-    elif ftn <= p[C_T_F_TOE]:
-        kt = p[C_T_K_TOE] / et * (ftn + p[C_T_F_TOE] * p[C_T_TOE_DENOM_INV])
-    else:
-        kt = p[C_T_K_LIN]
-    if lm > h * p[C_INV_SIN_MAX]:
-        dx_dl = 1.0 / cosa
-        dcos_dl = h * h / (lm * lm * lm * cosa)
-    else:  # below the pennation limit the projected length and the angle are frozen
-        dx_dl = 0.0
-        dcos_dl = 0.0
-    dft_dl = -kt * dx_dl / lts
-    ln = lm / lo
-    dfpe_dl = 0.0
-    if ln > p[C_PE_FLOOR]:  # f_PE' = rate (f_PE + shift scale) / l_o, from the value already computed
-        dfpe_dl = p[C_PE_RATE] * (fpe + p[C_PE_SHIFT] * p[C_PE_INV_DENOM]) / lo
-    dg_dl = dft_dl / cosa - ftn * dcos_dl / (cosa * cosa) - dfpe_dl
-    if p[C_KIND] > 0.5:
-        dc_dl = a * _active_fl_slope(ln, p) / lo
-    else:  # from the value already computed (no second exp)
-        dc_dl = -2.0 * (ln - 1.0) * p[C_FL_INV_WIDTH] * a * fl / lo
-    dh_dv = a * fl * _force_velocity_slope(vn, p) + beta
-    if dh_dv > 0.0:
-        dvn_dl = (dg_dl - dc_dl * force_velocity_one(vn, p)) / dh_dv
-        dvn_dlmt = kt / (lts * cosa) / dh_dv
-    else:
-        dvn_dl = 0.0
-        dvn_dlmt = 0.0
-    return ft, v, vmax * lo * dvn_dl, vmax * lo * dvn_dlmt
-
-
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _outputs_kernel(lmt, lm, act, mp, cp, out):
     n = lmt.shape[0]
     for i in range(n):
         f0 = mp[i, MP_PEAK_FORCE]
-        ft, v, cosa, fl, fpe = _mt_kernel(lmt[i], lm[i], act[i], f0, mp[i, MP_OPTIMAL_FIBER_LENGTH],
-                                          mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
+        ft, v, cosa, fl, fpe = musculotendon_one(lmt[i], lm[i], act[i], f0, mp[i, MP_OPTIMAL_FIBER_LENGTH],
+                                                 mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
         vn = v / (cp[C_VMAX] * mp[i, MP_OPTIMAL_FIBER_LENGTH])
         out[i, 0] = ft
         out[i, 1] = v
