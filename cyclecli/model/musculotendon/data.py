@@ -181,7 +181,7 @@ class MuscleSet:
         TA, ...); NH98 list three vasti VAS-1/2/3 without naming them: VAS-1 (slack 0.221 m) -> vastus
         lateralis, VAS-2 (0.157 m) -> vastus intermedius, VAS-3 (0.081 m) -> vastus medialis, the order of the
         Delp (1990) slack lengths of these paths (docs/muscle-model.md discusses the choice and the
-        alternative). Paths are Delp's (:class:`MuscleGeometry`).
+        alternative). Paths are Delp's (:class:`cyclecli.model.musclegeometry.MuscleGeometry`).
 
         Parameters
         ----------

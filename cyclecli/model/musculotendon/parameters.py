@@ -104,7 +104,7 @@ def muscle_table_from_set(muscle_set, /, *, legs: int = 2) -> np.ndarray:
     ----------
     muscle_set : MuscleSet
         Any object with arrays ``peak_isometric_force_N``, ``optimal_fiber_length_m``, ``tendon_slack_length_m``
-        and ``pennation_at_optimal_rad`` of shape (m,), e.g. ``cyclecli.model.musclegeometry.MuscleSet``.
+        and ``pennation_at_optimal_rad`` of shape (m,), e.g. ``cyclecli.model.musculotendon.data.MuscleSet``.
     legs : int
         Number of legs; 2 gives the (30, 4) table of the state layout (right 0..14, left 15..29).
 
