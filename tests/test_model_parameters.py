@@ -220,3 +220,29 @@ def test_bad_parameter_and_curve_records_are_one_line_errors(tmp_path):
     p = _modified_data(tmp_path, lambda r: r["curves"]["common"].update(no_such_constant=1.0))
     with pytest.raises(UserInputError, match="curves"):
         load_hill_curves(p)
+
+
+def test_muscle_tables_are_defined_once():
+    """Actuator names, groups and the EMG group map live in conventions.py only (others import them), and the
+    compiled model's curve constants have one packing (HillCurves.as_array) and one entry (model_curve_parameters)."""
+    import ast
+
+    import cyclecli
+
+    root = Path(cyclecli.__file__).resolve().parent
+    single = {"MUSCLE_NAMES": "conventions.py", "MUSCLE_GROUPS": "conventions.py", "EMG_GROUP_OF": "conventions.py",
+              "EXCITATION_GROUPS": "conventions.py", "RMS_ROWS": "optimize/criteria.py"}
+    found = {name: [] for name in single}
+    calls = []
+    for path in root.rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Assign, ast.AnnAssign)):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                for t in targets:
+                    if isinstance(t, ast.Name) and t.id in found:
+                        found[t.id].append(path.relative_to(root).as_posix())
+            if isinstance(node, ast.Attribute) and node.attr == "as_array" and path.name != "data.py":
+                calls.append(path.relative_to(root).as_posix())
+    assert found == {name: [where] for name, where in single.items()}
+    assert calls == []  # the model's curve vector is built in musculotendon/data.py only
