@@ -207,38 +207,24 @@ def process(trials, /, *, out_dir=None, config=None, **overrides) -> ProcessOutp
     UserInputError
         Bad trial files or configuration; nothing is written then.
     """
-    from cyclecli.io.processed import config_to_dict, processed_frames, write_processed
-    from cyclecli.io.trial import discover_trials, read_trial
-    from cyclecli.processing.process import ProcessConfig, process_trial
+    from cyclecli.io.processed import processed_frames
+    from cyclecli.processing.process import ProcessConfig
+    from cyclecli.stages.process import ProcessStageConfig, build_config, run_process
 
     if isinstance(config, ProcessConfig):
         cfg = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
     else:
-        from cyclecli.cli.process import build_config
-
         cfg = build_config(config, **overrides)
-    results, seen = [], {}
-    for path in discover_trials(_as_paths(trials)):
-        raw = read_trial(path, checks=cfg.checks)
-        tid = raw.info.trial_id
-        if tid in seen:
-            raise UserInputError(f"trial_id '{tid}' also used by {seen[tid]}", path=path, key="trial.trial_id")
-        seen[tid] = path
-        results.append((raw, process_trial(raw, config=cfg)))
-    rows, timeseries, cycles, written = [], {}, {}, []
-    params = config_to_dict(cfg)
-    for _raw, res in results:
+    done = run_process(_as_paths(trials), out_dir=out_dir, config=ProcessStageConfig(), processing=cfg)
+    rows, timeseries, cycles = [], {}, {}
+    for _raw, res in done.trials:
         s = res.summary()
         rows.append({"trial_id": res.info.trial_id, "subject_id": res.info.subject_id,
                      **{k: s[k] for k in ("n_cycles", "n_accepted", "n_rejected_cadence", "n_rejected_power",
                                           "mean_cadence_rpm", "mean_power_W")}})
         timeseries[res.info.trial_id], cycles[res.info.trial_id] = processed_frames(res)
-    if out_dir is not None:
-        for raw, res in results:
-            written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256,
-                                   events=raw.events)
     return ProcessOutput(summary=pd.DataFrame(rows), timeseries=timeseries, cycles=cycles,
-                         out_dir=None if out_dir is None else Path(out_dir), paths=tuple(written))
+                         out_dir=None if out_dir is None else Path(out_dir), paths=done.paths)
 
 
 def inverse_dynamics(processed, /, *, out_dir, emg_timing=None, sd_floor: dict | None = None,
@@ -262,7 +248,8 @@ def inverse_dynamics(processed, /, *, out_dir, emg_timing=None, sd_floor: dict |
     -------
     InverseDynamicsOutput
     """
-    from cyclecli.io.targets import read_subject_means, run_inverse_dynamics
+    from cyclecli.io.targets import read_subject_means
+    from cyclecli.stages.inverse_dynamics import InverseDynamicsConfig, run_inverse_dynamics
 
     if isinstance(processed, ProcessOutput):
         if processed.out_dir is None:
@@ -271,8 +258,9 @@ def inverse_dynamics(processed, /, *, out_dir, emg_timing=None, sd_floor: dict |
         inputs = [processed.out_dir]
     else:
         inputs = _as_paths(processed)
-    run = run_inverse_dynamics(inputs, out_dir=out_dir, emg_timing=emg_timing, sd_floor=sd_floor or None,
-                               on_trial=on_trial)
+    config = InverseDynamicsConfig(emg_timing=None if emg_timing is None else str(emg_timing),
+                                   sd_floor=tuple(f"{q}={float(v)!r}" for q, v in (sd_floor or {}).items()))
+    run = run_inverse_dynamics(inputs, out_dir=out_dir, config=config, on_trial=on_trial)
     out = Path(out_dir)
     targets = pd.read_parquet(out / "targets.parquet")
     means = read_subject_means(out / "subject_means.parquet")
@@ -317,33 +305,22 @@ def simulate(excitations, /, *, model=None, revolutions: int = 4, integrator: st
     -------
     SimulateOutput
     """
-    from cyclecli.io.simulation import history_frame, last_revolution_frame, write_simulation
-    from cyclecli.model.model import DEFAULT_MODEL_FILE, BicycleRiderModel, load_model
-    from cyclecli.model.simulate import simulate as _simulate
+    from cyclecli.io.simulation import history_frame, last_revolution_frame
+    from cyclecli.model.model import BicycleRiderModel, Integrator, load_model
+    from cyclecli.stages.simulate import SimulateConfig, run_simulate
 
     pattern, pattern_path = _pattern(excitations)
     mdl = model if isinstance(model, BicycleRiderModel) else load_model(model)
-    if not 1 <= int(revolutions) <= 100:
-        raise UserInputError(f"expected 1 to 100 revolutions, found {revolutions}", key="revolutions")
-    result = _simulate(mdl, pattern, revolutions=int(revolutions), integrator=integrator)
+    config = SimulateConfig(revolutions=revolutions, integrator=None if integrator is None else Integrator(integrator))
+    done = run_simulate(pattern if pattern_path is None else pattern_path, out_dir=out_dir, config=config, model=mdl)
+    result = done.result
     revs = pd.DataFrame({"revolution": np.arange(1, result.cadence_rpm_per_revolution.size + 1),
                          "cadence_rpm": result.cadence_rpm_per_revolution,
                          "mean_power_W": result.mean_power_W_per_revolution})
-    paths: list = []
-    if out_dir is not None:
-        model_path = mdl.source or DEFAULT_MODEL_FILE
-        if pattern_path is None:
-            from cyclecli.io.excitations import write_excitations
-
-            pattern_path = write_excitations(pattern, Path(out_dir) / "excitations.toml",
-                                             header="excitations of a cyclecli.api.simulate call")
-            paths.append(pattern_path)
-        paths += write_simulation(result, out_dir, pattern=pattern, model_path=model_path,
-                                  excitations_path=pattern_path)
     last = last_revolution_frame(result) if result.last_revolution else pd.DataFrame()
     return SimulateOutput(last_revolution=last, history=history_frame(result), revolutions=revs,
                           status=result.status, result=result, out_dir=None if out_dir is None else Path(out_dir),
-                          paths=tuple(paths))
+                          paths=done.paths)
 
 
 def _targets_dir(targets, /) -> Path:
@@ -384,10 +361,13 @@ def optimize(targets, /, *, out_dir, criterion: str = "J7", maxevl: int | None =
     OptimizeOutput
     """
     from cyclecli.io.excitations import read_excitations
-    from cyclecli.io.optimize_results import run_optimize
+    from cyclecli.stages.optimize import OptimizeStageConfig, ResumeMode, run_optimize
 
-    result, paths = run_optimize(_targets_dir(targets), out_dir, criterion=criterion, config_path=config, seed=seed,
-                                 workers=workers, maxevl=maxevl, resume=resume, progress=progress)
+    stage_config = OptimizeStageConfig(criterion=criterion, config=None if config is None else str(config), seed=seed,
+                                       workers=workers, maxevl=maxevl,
+                                       resume=ResumeMode.ALWAYS if resume else ResumeMode.NEVER)
+    done = run_optimize(_targets_dir(targets), out_dir=out_dir, config=stage_config, progress=progress)
+    result, paths = done.result, done.paths
     out = Path(out_dir)
     tracking = pd.read_parquet(out / "tracking.parquet")
     rms = pd.read_csv(out / "rms_errors.csv")
@@ -420,17 +400,19 @@ def report(results: Sequence, /, *, targets, out_dir, muscle_criterion: str | No
     -------
     ReportResult
     """
-    from cyclecli.report.build import build_report
+    from cyclecli.report.build import FigureFormat
     from cyclecli.report.tables import PHYSICAL_ROWS, TABLE2_ROWS
+    from cyclecli.stages.report import ReportConfig, run_report
 
     if isinstance(results, (OptimizeOutput, str, Path)):
         results = [results]
     dirs = [r.out_dir if isinstance(r, OptimizeOutput) else Path(r) for r in results]
-    bad = [f for f in formats if f not in ("png", "pdf")]
+    bad = [f for f in formats if f not in tuple(FigureFormat)]
     if bad:
         raise UserInputError(f"unknown figure format {bad[0]!r}; expected png or pdf", key="formats")
-    out = build_report(dirs, _targets_dir(targets), out_dir, muscle_criterion=muscle_criterion,
-                       formats=tuple(formats))
+    config = ReportConfig(targets=str(_targets_dir(targets)), muscle_criterion=muscle_criterion,
+                          formats=tuple(FigureFormat(f) for f in formats))
+    out = run_report(dirs, out_dir=out_dir, config=config)
     t = out.table
     table2 = pd.DataFrame({c: [t.values[row][i] for row in PHYSICAL_ROWS] for i, c in enumerate(t.criteria)},
                           index=pd.Index(list(PHYSICAL_ROWS), name="quantity"))

@@ -9,15 +9,15 @@ import pytest
 from click.testing import CliRunner
 from test_cli_optimize import CONFIG, ToySimulator, write_twin_targets  # noqa: F401
 
-import cyclecli.io.optimize_results as optres
 import cyclecli.optimize.parallel as parallel
+import cyclecli.stages.optimize as optimize_stage
 from cyclecli.cli.main import COMMANDS, cli
 
 
 @pytest.fixture()
 def toy(monkeypatch):
     monkeypatch.setattr(parallel, "ModelBatchSimulator", ToySimulator)
-    monkeypatch.setattr(optres, "_model_simulation_table", lambda *a, **k: None)
+    monkeypatch.setattr(optimize_stage, "model_best_simulation", lambda *a, **k: None)
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))

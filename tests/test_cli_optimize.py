@@ -10,8 +10,8 @@ import pytest
 from click.testing import CliRunner
 from test_optimize_run import X_TRUE, toy_simulate
 
-import cyclecli.io.optimize_results as optres
 import cyclecli.optimize.parallel as parallel
+import cyclecli.stages.optimize as optimize_stage
 from cyclecli.cli.main import cli
 from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES
 from cyclecli.io.tables import read_table, write_table
@@ -34,7 +34,7 @@ class ToySimulator:
 @pytest.fixture()
 def toy(monkeypatch):
     monkeypatch.setattr(parallel, "ModelBatchSimulator", ToySimulator)
-    monkeypatch.setattr(optres, "_model_simulation_table", lambda *a, **k: None)
+    monkeypatch.setattr(optimize_stage, "model_best_simulation", lambda *a, **k: None)
 
 
 def write_twin_targets(folder):

@@ -226,8 +226,8 @@ def test_documented_config_is_the_default(tmp_path):
     import re
     from pathlib import Path
 
-    from cyclecli.cli.process import build_config
     from cyclecli.processing import ProcessConfig
+    from cyclecli.stages.process import build_config
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "data-formats.md").read_text()
     block = next(b for b in re.findall(r"```toml\n(.*?)```", doc, re.S) if b.startswith("[process]"))

@@ -25,7 +25,8 @@ from cyclecli.cli.main import cli
 from cyclecli.inverse.anthropometry import LegSegments, SegmentParameters
 from cyclecli.inverse.dynamics import leg_inverse_dynamics
 from cyclecli.io.tables import read_table
-from cyclecli.io.targets import read_id_cycles, read_subject_means, read_targets, run_inverse_dynamics
+from cyclecli.io.targets import read_id_cycles, read_subject_means, read_targets
+from cyclecli.stages.inverse_dynamics import run_inverse_dynamics
 
 TRUTH_POINTS = {"hip": "hip_joint_centre", "knee": "knee", "ankle": "ankle", "pedal": "pedal_spindle"}
 

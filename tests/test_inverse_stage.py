@@ -25,9 +25,9 @@ from cyclecli.io.targets import (
     read_id_timeseries,
     read_subject_means,
     read_targets,
-    run_inverse_dynamics,
 )
 from cyclecli.processing.cycles import cut_cycles
+from cyclecli.stages.inverse_dynamics import InverseDynamicsConfig, run_inverse_dynamics
 
 L1, L2, L3 = 0.42, 0.43, 0.12
 CRANK = 0.17
@@ -148,7 +148,7 @@ def cohort(tmp_path_factory):
     make_trial(proc, subject_id="S02", trial_id="S02_T2", mass_kg=72.0, scale=1.05)
     make_trial(proc, subject_id="S03", mass_kg=80.0, scale=1.2)
     out = root / "out"
-    run = run_inverse_dynamics([proc], out_dir=out, emg_timing=emg_file(root))
+    run = run_inverse_dynamics([proc], out_dir=out, config=InverseDynamicsConfig(emg_timing=emg_file(root)))
     return proc, out, run
 
 
@@ -280,8 +280,10 @@ def test_non_finite_processed_values(tmp_path):
     assert _no_output(tmp_path)
 
 
-def _run(folder, tmp_path, **kw):
-    return run_inverse_dynamics([folder], out_dir=tmp_path / "out", emg_timing=emg_file(tmp_path), **kw)
+def _run(folder, tmp_path, *, sd_floor=None):
+    floors = tuple(f"{q}={v!r}" for q, v in (sd_floor or {}).items())
+    return run_inverse_dynamics([folder], out_dir=tmp_path / "out",
+                                config=InverseDynamicsConfig(emg_timing=emg_file(tmp_path), sd_floor=floors))
 
 
 def _no_output(tmp_path):
@@ -297,7 +299,8 @@ def test_not_a_processed_file(tmp_path):
         _run(p, tmp_path)
     (tmp_path / "x.csv").write_text("a,b\n1,2\n")
     with pytest.raises(UserInputError, match="not a processed trial"):
-        run_inverse_dynamics([tmp_path / "x.csv"], out_dir=tmp_path / "out", emg_timing=emg_file(tmp_path))
+        run_inverse_dynamics([tmp_path / "x.csv"], out_dir=tmp_path / "out",
+                             config=InverseDynamicsConfig(emg_timing=emg_file(tmp_path)))
     assert _no_output(tmp_path)
 
 
@@ -377,15 +380,16 @@ def test_bad_emg_timing(tmp_path):
     make_trial(p, seconds=2.5)
     bad = EMG_CSV.replace("TA,270", "XYZ,270")
     with pytest.raises(UserInputError, match="unknown group 'XYZ'") as exc:
-        run_inverse_dynamics([p], out_dir=tmp_path / "out", emg_timing=emg_file(tmp_path, bad))
+        run_inverse_dynamics([p], out_dir=tmp_path / "out",
+                             config=InverseDynamicsConfig(emg_timing=emg_file(tmp_path, bad)))
     assert exc.value.key == "group"
     with pytest.raises(UserInputError, match="crank angle must lie in") as exc:
-        run_inverse_dynamics([p], out_dir=tmp_path / "out",
-                             emg_timing=emg_file(tmp_path, EMG_CSV.replace("340,15", "400,15")))
+        run_inverse_dynamics([p], out_dir=tmp_path / "out", config=InverseDynamicsConfig(
+            emg_timing=emg_file(tmp_path, EMG_CSV.replace("340,15", "400,15"))))
     assert exc.value.key == "onset_deg"
     with pytest.raises(UserInputError) as exc:
-        run_inverse_dynamics([p], out_dir=tmp_path / "out",
-                             emg_timing=emg_file(tmp_path, EMG_CSV.replace("status", "state")))
+        run_inverse_dynamics([p], out_dir=tmp_path / "out", config=InverseDynamicsConfig(
+            emg_timing=emg_file(tmp_path, EMG_CSV.replace("status", "state"))))
     assert exc.value.key == "status"
     assert _no_output(tmp_path)
 

@@ -9,14 +9,9 @@ import pytest
 
 from cyclecli.conventions import EXCITATION_GROUPS, TRACKED_QUANTITIES
 from cyclecli.errors import UserInputError
-from cyclecli.io.optimize_results import (
-    default_initial_vector,
-    load_criterion,
-    rms_csv,
-    simulation_table,
-    tracking_targets_from,
-)
+from cyclecli.io.optimize_results import load_criterion, rms_csv, simulation_table
 from cyclecli.io.targets import EmgTargets, Targets
+from cyclecli.stages.optimize import default_initial_vector, tracking_targets_from
 
 
 def _targets(emg):

@@ -250,7 +250,7 @@ _DRIVER = """
 import sys, time
 sys.path.insert(0, {tests!r})
 import cyclecli.durable as durable
-import cyclecli.io.optimize_results as optres
+import cyclecli.stages.optimize as optimize_stage
 import cyclecli.optimize.parallel as parallel
 from test_optimize_robust import stressed_simulate
 
@@ -276,7 +276,7 @@ def slow_disk(path):
 
 
 parallel.ModelBatchSimulator = SlowToy
-optres._model_simulation_table = lambda *a, **k: None
+optimize_stage.model_best_simulation = lambda *a, **k: None
 durable.fsync_file = slow_disk
 from cyclecli.cli.main import cli
 

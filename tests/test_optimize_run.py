@@ -156,8 +156,8 @@ def test_resume_refuses_another_problem(tmp_path):
 
 
 def test_model_digest_follows_the_model_and_muscle_files(tmp_path):
-    from cyclecli.io.optimize_results import model_digest
     from cyclecli.model.model import DEFAULT_MODEL_FILE
+    from cyclecli.stages.optimize import model_digest
 
     shipped = model_digest(None)
     assert shipped == model_digest(DEFAULT_MODEL_FILE)

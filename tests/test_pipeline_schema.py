@@ -9,7 +9,7 @@ import pytest
 from fixtures_results import study
 
 from cyclecli.errors import UserInputError
-from cyclecli.pipeline.schema import load_pipeline, options_to_args
+from cyclecli.pipeline.schema import load_pipeline, stage_config
 from cyclecli.pipeline.stages import build_stages
 
 PIPELINES = Path(__file__).resolve().parents[1] / "pipelines"
@@ -81,8 +81,11 @@ def test_report_pipeline_builds_one_stage_with_its_options(tmp_path):
     assert pipe.output_dir == (tmp_path / "out").resolve()
     stages = build_stages(pipe)
     assert [s.key for s in stages] == ["report"]
-    assert options_to_args("report", pipe.stages["report"].options) == ["--muscle-criterion", "J6",
-                                                                         "--format", "png"]
+    from cyclecli.report.build import FigureFormat
+    from cyclecli.stages.report import ReportConfig
+
+    assert stage_config("report", pipe.stages["report"].options) == ReportConfig(muscle_criterion="J6",
+                                                                                formats=(FigureFormat.PNG,))
 
 
 @pytest.mark.parametrize("name", ["quickstart.toml", "neptune_hull_1998.toml"])

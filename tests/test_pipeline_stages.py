@@ -95,25 +95,23 @@ def test_whole_pipeline_with_a_stand_in_optimizer(tiny, monkeypatch):
     from fixtures_results import write_result
 
     import cyclecli.pipeline.stages as stages_mod
+    import cyclecli.stages.optimize as optimize_stage
+    from cyclecli.stages.optimize import ResumeMode
 
-    real = stages_mod.invoke_command
     calls = []
     interrupt = {"J7": True}
 
-    def fake(name, args, /, *, source=None):
-        if name != "optimize":
-            return real(name, args, source=source)
-        opts = dict(zip(args[::2], args[1::2], strict=False))
-        crit, out = opts["--criterion"], Path(args[args.index("--out") + 1])
-        calls.append((crit, "--resume" in args))
-        assert Path(opts["--targets"]).name == "inverse_dynamics" and "--maxevl" in args
+    def fake(targets, /, *, out_dir, config):
+        crit, out = config.criterion, Path(out_dir)
+        calls.append((crit, config.resume is ResumeMode.AUTO))
+        assert Path(targets).name == "inverse_dynamics" and config.maxevl == 10
         if interrupt.get(crit):
             interrupt[crit] = False
             (out / "checkpoint.json").write_text("{}")
             raise KeyboardInterrupt
         write_result(out, crit, error_scale=2.0 if crit == "J7" else 1.0)
 
-    monkeypatch.setattr(stages_mod, "invoke_command", fake)
+    monkeypatch.setattr(optimize_stage, "run_optimize", fake)
     tiny.write_text(tiny.read_text() + '\n[optimize]\ncriteria = ["J6", "J7"]\nmaxevl = 10\n\n'
                     '[report]\nformats = ["png"]\n')
     pipe = load_pipeline(tiny)

@@ -235,11 +235,11 @@ def _read_toml_input(kind: str, path: Path):
 
         return load_criterion(str(path))
     if kind == "optimize":
-        from cyclecli.io.optimize_results import load_optimize_config
+        from cyclecli.stages.optimize import load_optimize_config
 
         return load_optimize_config(path)
     if kind == "process":
-        from cyclecli.cli.process import build_config
+        from cyclecli.stages.process import build_config
 
         return build_config(path)
     from cyclecli.pipeline.schema import load_pipeline

@@ -9,11 +9,11 @@ from conftest import PROJECT_ROOT
 
 from cyclecli.cli.main import cli
 from cyclecli.errors import UserInputError
-from cyclecli.io.optimize_results import load_optimize_config
 from cyclecli.optimize.criteria import TrackingTargets, emg_arrays_from_groups
 from cyclecli.optimize.problem import ProblemSettings
 from cyclecli.pipeline.schema import load_pipeline
 from cyclecli.pipeline.stages import build_stages, optimize_runs, write_run_config
+from cyclecli.stages.optimize import load_optimize_config
 
 HEAD = '[pipeline]\nname = "t"\noutput_dir = "out"\n\n[optimize]\ncriteria = ["J6", "J7", "JNEG"]\ntargets = "tg"\n'
 

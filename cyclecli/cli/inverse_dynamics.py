@@ -23,17 +23,27 @@ def command(processed, out_dir, emg_timing, sd_floor):
     written by `cyclecli process`), per-subject mean curves and the group targets (mean and SD) that the
     optimiser tracks.
     """
-    from rich.table import Table
+    from cyclecli.cli._common import progress_bar
+    from cyclecli.io.targets import resolve_processed_inputs
+    from cyclecli.stages.inverse_dynamics import InverseDynamicsConfig, parse_sd_floor, run_inverse_dynamics
 
-    from cyclecli.cli._common import console, progress_bar, say_wrote
-    from cyclecli.inverse.ensemble import peak
-    from cyclecli.io.targets import parse_sd_floor, resolve_processed_inputs, run_inverse_dynamics
-
-    floors = parse_sd_floor(sd_floor)
+    parse_sd_floor(sd_floor)  # a bad entry is an error naming --sd-floor
+    config = InverseDynamicsConfig(emg_timing=emg_timing, sd_floor=tuple(sd_floor))
     n_trials = len(resolve_processed_inputs(processed))
     with progress_bar("inverse dynamics", n_trials) as advance:
-        run = run_inverse_dynamics(processed, out_dir=out_dir, emg_timing=emg_timing, sd_floor=floors,
-                                   on_trial=lambda _tid: advance())
+        run = run_inverse_dynamics(processed, out_dir=out_dir, config=config, on_trial=lambda _tid: advance())
+
+    show(run)
+
+
+def show(run, /, *, rename=None) -> None:
+    """Show what :func:`cyclecli.stages.inverse_dynamics.run_inverse_dynamics` computed and wrote (``rename`` maps
+    a written path to its final name; ``cyclecli run`` uses it).
+    """
+    from rich.table import Table
+
+    from cyclecli.cli._common import console, say_wrote
+    from cyclecli.inverse.ensemble import peak
 
     table = Table(title=f"targets: {run.n_subjects} subject(s), grid {run.crank_angle_deg.size} samples")
     for col in ("quantity", "peak", "at crank angle", "max SD", "floored"):
@@ -51,4 +61,4 @@ def command(processed, out_dir, emg_timing, sd_floor):
         seg = run.segment_lengths_m[sid]
         cyc.add_row(sid, str(acc), str(n), f"{seg['thigh']:.3f}", f"{seg['shank']:.3f}", f"{seg['foot']:.3f}")
     console.print(cyc)
-    say_wrote(*run.outputs)
+    say_wrote(*map(rename or (lambda p: p), run.outputs))

@@ -8,7 +8,8 @@ import math
 import click
 
 from cyclecli.cli._common import MIRROR_LOGGER_NAME, console, final_path, say, say_wrote
-from cyclecli.io.optimize_results import ResumeMode
+from cyclecli.optimize.criteria import EmgWeightReading
+from cyclecli.stages.optimize import ResumeMode
 
 logger = logging.getLogger(__name__)
 
@@ -100,7 +101,7 @@ class _ProgressView:
 @click.option("--force", is_flag=True,
               help="Start over in --out: DELETES its checkpoint.json and the result files of an earlier run, "
                    "finished or not (a warning names them). Cannot be combined with --resume.")
-@click.option("--emg-weight-reading", type=click.Choice(["time_steps", "all_points"]), default=None,
+@click.option("--emg-weight-reading", type=click.Choice([r.value for r in EmgWeightReading]), default=None,
               help="What n is in the J7 EMG weight W = n/(2 nmus) of NH98: time_steps (n = grid points of one "
                    "quantity, W = 6.25) or all_points (n = quantities x grid points, W = 43.75 for J7) "
                    "[default: [problem] emg_weight_reading of the configuration, time_steps].")
@@ -114,15 +115,16 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
     Ctrl-C (SIGINT) or SIGTERM stops within seconds at any point (exit code 130 / 143) and --resume continues to
     exactly the result of an uninterrupted run with the same seed, counters included, even after a kill -9.
     """
-    from cyclecli.io.optimize_results import load_optimize_config, run_optimize
     from cyclecli.optimize.run import OptimizationInterrupted
+    from cyclecli.stages.optimize import OptimizeStageConfig, load_optimize_config, run_optimize
 
+    stage_config = OptimizeStageConfig(
+        criterion=criterion, config=config, seed=seed, workers=workers, maxevl=maxevl, resume=ResumeMode(resume),
+        force=force, emg_weight_reading=None if emg_weight_reading is None else EmgWeightReading(emg_weight_reading))
     budget = maxevl if maxevl is not None else load_optimize_config(config).anneal.maxevl
     try:
         with _ProgressView(budget) as view:
-            result, paths = run_optimize(targets, out, criterion=criterion, config_path=config, seed=seed,
-                                         workers=workers, maxevl=maxevl, resume=ResumeMode(resume), force=force,
-                                         progress=view, emg_weight_reading=emg_weight_reading)
+            done = run_optimize(targets, out_dir=out, config=stage_config, progress=view)
     except OptimizationInterrupted as exc:
         if exc.checkpoint_path is None:
             say("interrupted before the starting point was evaluated: no checkpoint of this run was written, "
@@ -131,6 +133,14 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
             say(f"interrupted; checkpoint {final_path(exc.checkpoint_path)} holds {exc.n_temperatures} finished "
                 f"temperatures ({exc.n_eval} evaluations); continue with --resume")
         click.get_current_context().exit(exc.exit_code)  # 130 (SIGINT) or 143 (SIGTERM)
+    show(done)
+
+
+def show(done, /, *, rename=None) -> None:
+    """Show what :func:`cyclecli.stages.optimize.run_optimize` found and wrote (``rename`` maps a written path to
+    its final name; ``cyclecli run`` uses it).
+    """
+    result = done.result
     say(f"{result.status}: J = {result.j:.6g} ({result.message}); {result.n_eval} evaluations, "
         f"{result.wall_time_s:.1f} s, cadence {result.cadence_rpm:.2f} rpm")
-    say_wrote(*paths)
+    say_wrote(*map(rename or (lambda p: p), done.paths))

@@ -2,41 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from pathlib import Path
 
 import click
 
 from cyclecli.cli._common import console, progress_bar, say_wrote
-from cyclecli.errors import UserInputError
 from cyclecli.processing.filters import FilterConvention
 
 log = logging.getLogger(__name__)
-
-
-def build_config(config_path=None, /, **overrides):
-    """``ProcessConfig`` from the ``[process]`` table of a TOML file (if given) with non-None overrides applied.
-
-    Other tables of the file (other stages' settings) are ignored; unknown keys inside ``[process]`` are errors.
-    """
-    from cyclecli.config import from_mapping, load_toml
-    from cyclecli.processing.process import ProcessConfig
-
-    table = {}
-    if config_path is not None:
-        doc = load_toml(config_path)
-        if "process" not in doc:
-            raise UserInputError("no [process] table", path=config_path, key="process")
-        table = doc["process"]
-    try:
-        cfg = from_mapping(ProcessConfig, table, source=config_path, section="process")
-        changes = {k: v for k, v in overrides.items() if v is not None}
-        return dataclasses.replace(cfg, **changes) if changes else cfg
-    except UserInputError as exc:
-        if exc.path is None and config_path is not None:
-            raise UserInputError(exc.detail, path=config_path, key=exc.key) from None
-        raise
 
 
 @click.command("process")
@@ -69,50 +43,24 @@ def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, f
     error (the file and line) unless --skip-invalid. The output metadata record the files read, ignored and
     skipped, and why.
     """
-    from cyclecli.io.processed import config_to_dict, write_processed
-    from cyclecli.io.trial import read_trial, scan_trials
-    from cyclecli.processing.process import process_trial
+    from cyclecli.stages.process import ProcessStageConfig, run_process
 
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserInputError("--out must be a folder", path=out_dir)
-    cfg = build_config(
-        config_path, marker_cutoff_hz=marker_cutoff_hz, encoder_cutoff_hz=encoder_cutoff_hz,
-        force_cutoff_hz=force_cutoff_hz, n_points=n_points, max_gap_fill_s=max_gap_fill_s,
+    config = ProcessStageConfig(
+        config_path=None if config_path is None else str(config_path), marker_cutoff_hz=marker_cutoff_hz,
+        encoder_cutoff_hz=encoder_cutoff_hz, force_cutoff_hz=force_cutoff_hz,
         filter_convention=None if filter_convention is None else FilterConvention(filter_convention),
-        max_cadence_deviation=max_deviation, max_power_deviation=max_deviation)
-    found = scan_trials(inputs, skip_invalid=skip_invalid)
-    results, seen = [], {}
-    with progress_bar("process", total=len(found.trials)) as advance:
-        for path in found.trials:
-            try:
-                raw = read_trial(path, checks=cfg.checks)
-            except UserInputError as exc:
-                if not skip_invalid:
-                    raise
-                log.warning("skipping trial that cannot be read (--skip-invalid): %s", exc)
-                found = found.with_invalid(path, str(exc))
-                advance()
-                continue
-            tid = raw.info.trial_id
-            if tid in seen:
-                raise UserInputError(f"trial_id '{tid}' also used by {seen[tid]}; output names would collide",
-                                     path=path, key="trial.trial_id")
-            seen[tid] = path
-            results.append((raw, process_trial(raw, config=cfg)))
-            advance()
-    if not results:
-        first = found.invalid[0]
-        raise UserInputError(f"no trial could be read; {len(found.invalid)} skipped as invalid, the first: "
-                             f"{first.reason}", path=first.path)
-    params = config_to_dict(cfg)
-    read = {f: h for raw, _ in results for f, h in raw.input_sha256.items()}
-    inputs_record = found.to_dict(read)
-    written = []
-    for raw, res in results:
-        written += write_processed(res, out_dir, parameters=params, input_sha256=raw.input_sha256,
-                                   events=raw.events, inputs=inputs_record)
-    _summary(results, found.invalid)
-    say_wrote(*written)
+        n_points=n_points, max_deviation=max_deviation, max_gap_fill_s=max_gap_fill_s, skip_invalid=skip_invalid)
+    done = run_process(inputs, out_dir=out_dir, config=config,
+                       progress=lambda total: progress_bar("process", total=total))
+    show(done)
+
+
+def show(done, /, *, rename=None) -> None:
+    """Show what :func:`cyclecli.stages.process.run_process` did: the summary table and the files written
+    (``rename`` maps a written path to its final name; ``cyclecli run`` uses it).
+    """
+    _summary(done.trials, done.invalid)
+    say_wrote(*map(rename or (lambda p: p), done.paths))
 
 
 def _summary(results, invalid=()) -> None:

@@ -7,6 +7,7 @@ import math
 import click
 
 from cyclecli.cli._common import console, say_wrote
+from cyclecli.report.build import FigureFormat
 
 
 @click.command("report")
@@ -18,13 +19,24 @@ from cyclecli.cli._common import console, say_wrote
                    "table2_paper.md/.csv (beside NH98), figures (PNG and PDF) and report.md.")
 @click.option("--muscle-criterion", default=None,
               help="Criterion of the muscle-level figures [default: J7 if present, else the last one].")
-@click.option("--format", "formats", multiple=True, type=click.Choice(["png", "pdf"]),
+@click.option("--format", "formats", multiple=True, type=click.Choice([f.value for f in FigureFormat]),
               help="Figure format(s) [default: png and pdf].")
 def command(result_dirs, targets, out, muscle_criterion, formats):
     """Table 2 and Figures 3-5 of Neptune & Hull (1998) from RESULT_DIR... (one per criterion)."""
+    from cyclecli.stages.report import ReportConfig, run_report
+
+    config = ReportConfig(targets=targets, muscle_criterion=muscle_criterion,
+                          formats=tuple(FigureFormat(f) for f in formats))
+    output = run_report(result_dirs, out_dir=out, config=config)
+    show(output)
+
+
+def show(output, /, *, rename=None) -> None:
+    """Show the tables of :func:`cyclecli.stages.report.run_report` and the files it wrote (``rename`` maps a
+    written path to its final name; ``cyclecli run`` uses it).
+    """
     from rich.table import Table
 
-    from cyclecli.report.build import build_report
     from cyclecli.report.tables import (
         FORM_TITLES,
         FORM_UNITS,
@@ -38,8 +50,6 @@ def command(result_dirs, targets, out, muscle_criterion, formats):
         paper_comparison_rows,
     )
 
-    output = build_report(list(result_dirs), targets, out, muscle_criterion=muscle_criterion,
-                          formats=tuple(formats) or ("png", "pdf"))
     t = output.table
 
     def cell(v, fmt="{:.1f}"):
@@ -84,4 +94,4 @@ def command(result_dirs, targets, out, muscle_criterion, formats):
         else:
             console.print(f"{crit}: crank power {e['crank_power_W']:.1f} W, muscle power {e['muscle_power_W']:.1f} W, "
                           f"steady state (delta KE {100 * e['delta_kinetic_energy_fraction']:+.1f} % of the work)")
-    say_wrote(*output.paths)
+    say_wrote(*map(rename or (lambda p: p), output.paths))

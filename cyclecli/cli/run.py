@@ -2,9 +2,38 @@
 
 from __future__ import annotations
 
+import importlib
+from pathlib import Path
+
 import click
 
 from cyclecli.cli._common import say
+
+PRESENTERS = {
+    "sample_data": "cyclecli.cli.sample_data",
+    "process": "cyclecli.cli.process",
+    "inverse_dynamics": "cyclecli.cli.inverse_dynamics",
+    "optimize": "cyclecli.cli.optimize",
+    "report": "cyclecli.cli.report",
+}
+"""Stage name -> the command module whose ``show(result, rename=...)`` prints what the stage did."""
+
+
+def _renamer(output_dir):
+    """Path in the stage's ``<output>.partial`` folder -> the same path under ``<output>`` (where it is now)."""
+    from cyclecli.pipeline.runner import partial_dir
+
+    out = Path(output_dir)
+    partial = partial_dir(out)
+
+    def rename(p):
+        p = Path(p)
+        try:
+            return out / p.relative_to(partial)
+        except ValueError:
+            return p
+
+    return rename
 
 
 @click.command("run")
@@ -46,6 +75,8 @@ def command(pipeline_file, force, only, dry_run, scheduler, local_workers):
             say(f"{tag}: up to date, skipped", markup=f"[dim]{tag}: up to date, skipped[/dim]")
         elif event == "start":
             say(f"{tag}: running ({detail})", markup=f"[bold cyan]{tag}[/bold cyan]: running ({detail})")
+        elif event == "result" and stage.name in PRESENTERS:
+            importlib.import_module(PRESENTERS[stage.name]).show(detail, rename=_renamer(stage.output_dir))
         elif event == "done":
             say(f"{tag}: done in {detail}", markup=f"[green]{tag}: done in {detail}[/green]")
         elif event == "would run":

@@ -7,8 +7,7 @@ from pathlib import Path
 import click
 
 from cyclecli.cli._common import final_path, progress_bar, say
-from cyclecli.errors import UserInputError
-from cyclecli.sampledata.writer import DEFAULT_SEED, generate_sample_data
+from cyclecli.sampledata.writer import DEFAULT_SEED
 
 
 @click.command(name="sample-data")
@@ -23,18 +22,19 @@ def command(out_dir: Path, seed: int, n_subjects: int, duration_s: float):
 
     Six riders with the cohort of Neptune & Hull (1998) at 90 rpm and 225 W; see docs/sample-data.md.
     """
-    if seed < 0:
-        raise UserInputError(f"expected a non-negative integer, found {seed}", key="--seed")
-    if not 1 <= n_subjects <= 99:
-        raise UserInputError(f"expected 1 to 99 riders, found {n_subjects}", key="--n-subjects")
-    if not 2.0 <= duration_s <= 600.0:
-        raise UserInputError(f"expected a duration of 2 to 600 s (at least a few revolutions), found {duration_s}",
-                             key="--duration-s")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserInputError("exists and is not a folder", path=out_dir, key="--out")
+    from cyclecli.stages.sample_data import SampleDataConfig, run_sample_data
+
+    config = SampleDataConfig(seed=seed, n_subjects=n_subjects, duration_s=duration_s)
     with progress_bar("synthesising trials", total=n_subjects) as advance:
-        written = generate_sample_data(out_dir, seed=seed, n_subjects=n_subjects, duration_s=duration_s,
-                                       progress=advance)
-    where = final_path(out_dir)
-    say(f"wrote {len(written)} files ({n_subjects} trials, CSV and C3D, truth) to {where}",
-        markup=f"[green]wrote[/green] {len(written)} files ({n_subjects} trials, CSV and C3D, truth) to {where}")
+        done = run_sample_data(out_dir=out_dir, config=config, progress=advance)
+    show(done)
+
+
+def show(done, /, *, rename=None) -> None:
+    """Say what :func:`cyclecli.stages.sample_data.run_sample_data` wrote (``rename`` maps a written path to its
+    final name; ``cyclecli run`` uses it).
+    """
+    where = (rename or final_path)(done.out_dir)
+    n, k = len(done.paths), done.n_subjects
+    say(f"wrote {n} files ({k} trials, CSV and C3D, truth) to {where}",
+        markup=f"[green]wrote[/green] {n} files ({k} trials, CSV and C3D, truth) to {where}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cyclecli.model.model import Integrator
+
 
 @click.command("simulate")
 @click.option("--excitations", "excitations_path", required=True, type=click.Path(dir_okay=False, path_type=str),
@@ -12,7 +14,7 @@ import click
               help="Model TOML file (default: the shipped Neptune & Hull 1998 model).")
 @click.option("--revolutions", default=4, show_default=True, type=click.IntRange(1, 100),
               help="Crank revolutions to simulate; the last one is reported on the crank-angle grid.")
-@click.option("--integrator", default=None, type=click.Choice(["rk4", "etdrk4", "ros2", "radau"]),
+@click.option("--integrator", default=None, type=click.Choice([i.value for i in Integrator]),
               help="Integrator (default: the model file's, rk4 at 1 ms). radau: stiff reference, ~200x slower; "
                    "etdrk4, ros2: experimental, less accurate (docs/model.md).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=str),
@@ -20,25 +22,21 @@ import click
 def command(excitations_path, model_path, revolutions, integrator, out_dir):
     """Simulate the model for a number of revolutions; write the state history and the last revolution."""
     from cyclecli.cli._common import console, say, say_wrote
-    from cyclecli.io.excitations import read_excitations
-    from cyclecli.io.simulation import write_simulation
-    from cyclecli.model.energetics import revolution_energetics
-    from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
-    from cyclecli.model.simulate import simulate
+    from cyclecli.stages.simulate import SimulateConfig, run_simulate
 
-    pattern = read_excitations(excitations_path)
-    model = load_model(model_path)
+    config = SimulateConfig(model=model_path, revolutions=revolutions,
+                            integrator=None if integrator is None else Integrator(integrator))
     with console.status(f"simulating {revolutions} revolutions (first run compiles the model, ~1 min)"):
-        result = simulate(model, pattern, revolutions=revolutions, integrator=integrator)
+        done = run_simulate(excitations_path, out_dir=out_dir, config=config)
+    result = done.result
     for i, (c, p) in enumerate(zip(result.cadence_rpm_per_revolution, result.mean_power_W_per_revolution,
                                    strict=True), start=1):
         say(f"revolution {i}: cadence {c:6.1f} rpm, mean power {p:6.1f} W")
     colour = "green" if result.ok else "red"
     say(f"status {result.status} in {result.wall_time_s:.2f} s",
         markup=f"status [{colour}]{result.status}[/{colour}] in {result.wall_time_s:.2f} s")
-    energetics = None
-    if result.ok:
-        e = energetics = revolution_energetics(model, result)
+    if done.energetics is not None:
+        e = done.energetics
         plain = ("steady state" if e.steady_state else
                  f"NOT at steady state (|delta KE| > {100 * e.steady_state_tolerance:g} % of the work per revolution)")
         steady = "[green]steady state[/green]" if e.steady_state else f"[yellow]{plain}[/yellow]"
@@ -47,10 +45,6 @@ def command(excitations_path, model_path, revolutions, integrator, out_dir):
                 f"delta KE {e.delta_kinetic_energy_J:+.2f} J = {100 * e.delta_kinetic_energy_fraction:+.2f} % "
                 "of the work per revolution: ")
         say(line + plain, markup=line + steady)
-    b = model.tables.bicycle
-    fit = {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": b.crank_length_m, "source": "model"}
-    paths = write_simulation(result, out_dir, pattern=pattern, model_path=model_path or DEFAULT_MODEL_FILE,
-                             excitations_path=excitations_path, energetics=energetics, bike_fit=fit)
-    say_wrote(*paths)
+    say_wrote(*done.paths)
     if not result.ok:
         raise click.exceptions.Exit(1)

@@ -21,6 +21,7 @@ import concurrent.futures
 import contextlib
 import ctypes
 import dataclasses
+import enum
 import logging
 import multiprocessing
 import os
@@ -32,6 +33,13 @@ import numpy as np
 from cyclecli import signals
 
 logger = logging.getLogger(__name__)
+
+
+class Backend(enum.StrEnum):
+    """Where :class:`ParallelBatchEvaluator` runs a batch (``backend`` of the optimize configuration)."""
+
+    THREADS = "threads"  # the whole batch in this process, numba's thread pool limited to the workers
+    PROCESSES = "processes"  # contiguous chunks on spawned worker processes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,7 +232,7 @@ class ParallelBatchEvaluator:
         :class:`ModelBatchSimulator`).
     workers : int
         Parallel workers.
-    backend : {"threads", "processes"}
+    backend : Backend or {"threads", "processes"}
         ``"threads"``: the whole batch goes to ``func`` in this process with numba's thread pool limited to
         ``workers`` (``cyclecli.model.simulate_batch`` integrates the candidates on that many threads): no
         start-up or transfer cost. ``"processes"``: contiguous chunks go to ``workers`` spawned processes (each
@@ -237,11 +245,13 @@ class ParallelBatchEvaluator:
     Use as a context manager (or call :meth:`close`) so that a process pool is shut down.
     """
 
-    def __init__(self, func, *, workers: int = 1, backend: str = "threads", start_method: str = "spawn"):
+    def __init__(self, func, *, workers: int = 1, backend: Backend | str = Backend.THREADS,
+                 start_method: str = "spawn"):
         if workers < 1:
             raise ValueError("workers must be >= 1")
-        if backend not in ("threads", "processes"):
+        if backend not in tuple(Backend):
             raise ValueError(f"backend must be 'threads' or 'processes', got {backend!r}")
+        backend = Backend(backend)
         self.func = func
         self.workers = int(workers)
         self.backend = backend

@@ -67,9 +67,9 @@ class Stage:
     output_dir : Path
         Folder the stage produces.
     execute : callable
-        ``execute(out_dir: Path, resume: bool) -> None`` writes the stage's outputs into ``out_dir`` (which
-        exists). ``resume`` is true when ``out_dir`` holds the partial output of an interrupted run with the same
-        inputs.
+        ``execute(out_dir: Path, resume: bool) -> result`` writes the stage's outputs into ``out_dir`` (which
+        exists) and returns the stage's result record (or None). ``resume`` is true when ``out_dir`` holds the
+        partial output of an interrupted run with the same inputs.
     produced_by : dict
         Input path -> key of the stage that writes it, for the "run that stage first" message.
     """
@@ -78,7 +78,7 @@ class Stage:
     inputs: tuple[Path, ...]
     parameters: dict
     output_dir: Path
-    execute: Callable[[Path, bool], None]
+    execute: Callable[[Path, bool], object]
     produced_by: dict = dataclasses.field(default_factory=dict)
 
     @property
@@ -173,7 +173,8 @@ def run_stages(stages: Sequence[Stage], /, *, state_path, force: bool = False, o
         Run only the stages whose name (``"optimize"``) or key (``"optimize.J7"``) matches; their inputs must
         exist already.
     on_event : callable, optional
-        ``on_event(event, stage, index, total, detail)`` with event ``"start"``, ``"skip"``, ``"done"`` or
+        ``on_event(event, stage, index, total, detail)`` with event ``"start"``, ``"skip"``, ``"result"`` (detail:
+        the stage's result record, serial runs only), ``"done"`` or
         ``"would run"``; the CLI uses it to show progress. ``index`` counts from 1 over the selected stages.
     dry_run : bool
         Only say which stages would run (status ``"would run"``) and why; nothing is executed or written.
@@ -290,9 +291,11 @@ def _run_selected(selected, state, state_path, force, on_event, dry_run):
         reason = "--force" if force else reason
         event("start", stage, i, len(selected), reason)
         t0 = time.perf_counter()
-        _execute_atomically(stage, h_in)
+        result = _execute_atomically(stage, h_in)
         wall = time.perf_counter() - t0
         _record(state, state_path, stage, h_in, wall)
+        if result is not None:
+            event("result", stage, i, len(selected), result)
         logger.info("%s: done in %.1f s", stage.key, wall)
         event("done", stage, i, len(selected), f"{wall:.1f} s")
         outcomes.append(StageOutcome(stage.key, "ran", wall, stage.output_dir, reason))
@@ -320,9 +323,15 @@ def _up_to_date(stage: Stage, record, h_in: str) -> tuple[bool, str]:
     return True, "inputs, parameters and outputs unchanged"
 
 
-def _execute_atomically(stage: Stage, h_in: str) -> None:
+def partial_dir(output_dir, /) -> Path:
+    """The folder a stage writes into before it is renamed to ``output_dir``: ``<output_dir>.partial``."""
+    out = Path(output_dir)
+    return out.with_name(out.name + ".partial")
+
+
+def _execute_atomically(stage: Stage, h_in: str):
     out = Path(stage.output_dir)
-    partial = out.with_name(out.name + ".partial")
+    partial = partial_dir(out)
     marker = partial / _PARTIAL_MARKER
     resume = False
     if partial.is_dir():
@@ -336,7 +345,7 @@ def _execute_atomically(stage: Stage, h_in: str) -> None:
     write_text_atomic(marker, json.dumps({"input_hash": h_in, "key": stage.key}))
     if resume:
         logger.info("%s: resuming the interrupted run in %s", stage.key, partial)
-    stage.execute(partial, resume)
+    result = stage.execute(partial, resume)
     marker.unlink()
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     if out.exists():
@@ -344,6 +353,7 @@ def _execute_atomically(stage: Stage, h_in: str) -> None:
     os.replace(partial, out)
     if old.exists():
         shutil.rmtree(old)
+    return result
 
 
 # ----------------------------------------------------------------------------------------------------------

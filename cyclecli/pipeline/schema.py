@@ -20,10 +20,11 @@ of :data:`STAGE_ORDER` and every stage is optional::
     [report]
     muscle_criterion = "J7"
 
-Keys of a stage table are either the structural keys of its dataclass below (its inputs) or options of the
-stage's command (``cyclecli <command> --help``), checked against that command when the file is loaded: an
-unknown stage, an unknown key or a value of the wrong type is a :class:`~cyclecli.errors.UserInputError` naming
-the key. Options that the pipeline sets itself (``out``, ``targets``, ``criterion``...) are refused.
+Keys of a stage table are either the structural keys of its dataclass below (its inputs) or fields of the
+stage's configuration (:data:`STAGE_CONFIGS`: ``cyclecli.stages.<stage>``; the options of ``cyclecli <command>
+--help`` spelled as their Python names), checked against that dataclass when the file is loaded: an unknown
+stage, an unknown key or a value of the wrong type is a :class:`~cyclecli.errors.UserInputError` naming the key.
+Options that the pipeline sets itself (``out``, ``targets``, ``criterion``...) are refused.
 """
 
 from __future__ import annotations
@@ -41,6 +42,15 @@ STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "optimize", "report
 PIPELINE_ONLY_STAGES = ("study",)
 """Stages that run pipeline functions rather than a ``cyclecli`` command (no command options)."""
 
+STAGE_CONFIGS = {
+    "sample_data": ("cyclecli.stages.sample_data", "SampleDataConfig"),
+    "process": ("cyclecli.stages.process", "ProcessStageConfig"),
+    "inverse_dynamics": ("cyclecli.stages.inverse_dynamics", "InverseDynamicsConfig"),
+    "optimize": ("cyclecli.stages.optimize", "OptimizeStageConfig"),
+    "report": ("cyclecli.stages.report", "ReportConfig"),
+}
+"""Stage name -> (module, name) of the frozen configuration dataclass of its ``run_<stage>`` function."""
+
 STAGE_COMMANDS = {
     "sample_data": "sample-data",
     "process": "process",
@@ -48,7 +58,7 @@ STAGE_COMMANDS = {
     "optimize": "optimize",
     "report": "report",
 }
-"""Stage name -> ``cyclecli`` command that runs it."""
+"""Stage name -> the ``cyclecli`` command of the same stage (named in error messages)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,7 +264,7 @@ RESERVED_OPTIONS = {
     "report": {"out", "targets", "result_dirs", "results"},
     "study": set(),
 }
-"""Command options the pipeline sets itself; a stage table may not set them."""
+"""Options the pipeline sets itself; a stage table may not set them."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -408,111 +418,72 @@ def criterion_label(criterion: str, /) -> str:
     return Path(criterion).stem if criterion.endswith(".toml") else criterion
 
 
-def stage_command(name: str, /, *, source=None):
-    """The click command of stage ``name`` (imported on demand).
+def stage_config_type(name: str, /) -> type:
+    """The configuration dataclass of stage ``name`` (imported on demand)."""
+    module, cls = STAGE_CONFIGS[name]
+    return getattr(importlib.import_module(module), cls)
 
-    Raises
-    ------
-    UserInputError
-        If the command's module is not installed.
-    """
-    from cyclecli.cli.main import COMMANDS
 
-    cmd_name = STAGE_COMMANDS[name]
-    module_name = COMMANDS[cmd_name][0]
-    if importlib.util.find_spec(module_name) is None:
-        raise UserInputError(f"stage '{name}' needs the command 'cyclecli {cmd_name}', which is not installed",
-                             path=source, key=name)
-    return importlib.import_module(module_name).command
+def _path_fields(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls) if f.metadata.get("path")}
 
 
 def validate_options(name: str, options: dict, /, *, source=None) -> None:
-    """Check the options of stage ``name`` against its click command (names, types, choices).
+    """Check the options of stage ``name`` against its configuration dataclass (names, types, enum values and the
+    dataclass's own checks).
 
     Raises
     ------
     UserInputError
         Naming ``<stage>.<key>`` for an unknown, reserved or ill-typed option.
     """
-    import click
+    stage_config(name, options, source=source)
 
-    command = stage_command(name, source=source)
-    by_name = {p.name: p for p in command.params if isinstance(p, click.Option)}
+
+def stage_config(name: str, options: dict, /, *, source=None, base_dir=None, **fixed):
+    """The configuration of stage ``name`` from its (pipeline-table) ``options`` and the values the pipeline sets
+    itself (``fixed``: ``targets``, ``criterion``, ``resume``...).
+
+    Path-valued fields (``metadata={"path": True}``) given in ``options`` are resolved against ``base_dir`` (the
+    pipeline file's folder) when it is given, so a pipeline runs the same from any working directory.
+
+    Raises
+    ------
+    UserInputError
+        Naming ``<stage>.<key>`` for an unknown, reserved or ill-typed option.
+    """
+    cls = stage_config_type(name)
+    fields = {f.name for f in dataclasses.fields(cls)}
     reserved = RESERVED_OPTIONS[name]
-    ctx = click.Context(command)
     for key, value in options.items():
         where = f"{name}.{key}"
         if key in reserved:
             raise UserInputError("is set by the pipeline itself and may not be given", path=source, key=where)
-        param = by_name.get(key)
-        if param is None or key in ("help",):
-            allowed = sorted(set(by_name) - reserved - {"help"})
+        if key not in fields:
+            allowed = sorted(fields - reserved)
             raise UserInputError(f"unknown key; options of 'cyclecli {STAGE_COMMANDS[name]}': "
                                  f"{', '.join(allowed) or '(none)'}", path=source, key=where)
         if isinstance(value, dict):
             raise UserInputError("expected a value, found a table", path=source, key=where)
-        if param.is_flag and not isinstance(value, bool):
-            raise UserInputError(f"expected true or false, found {value!r}", path=source, key=where)
-        if param.multiple and not isinstance(value, list):
-            raise UserInputError(f"expected a list, found {value!r}", path=source, key=where)
-        if not param.multiple and isinstance(value, list) and param.nargs == 1:
-            raise UserInputError(f"expected a single value, found a list {value!r}", path=source, key=where)
-        if param.is_flag and value is False and not param.secondary_opts and param.default:
-            raise UserInputError("this flag cannot be switched off", path=source, key=where)
-        if not param.is_flag:
-            try:
-                param.type_cast_value(ctx, value)
-            except click.BadParameter as exc:
-                raise UserInputError(exc.format_message(), path=source, key=where) from None
+    values = dict(options)
+    if base_dir is not None:
+        for key, paths in path_options(name, options, base_dir=base_dir).items():
+            values[key] = str(paths[0])
+    values.update(fixed)
+    try:
+        return from_mapping(cls, values, source=source, section=name)
+    except UserInputError as exc:
+        if exc.path is not None:
+            raise
+        # a check of the dataclass itself: its key is the field (or the command's option) name
+        key = exc.key.lstrip("-").replace("-", "_") if exc.key else None
+        raise UserInputError(exc.detail, path=source, key=f"{name}.{key}" if key else name) from None
 
 
 def path_options(name: str, options: dict, /, *, base_dir) -> dict:
-    """Options of stage ``name`` whose command parameter is a path (``click.Path``/``click.File``), resolved
-    against ``base_dir`` (the pipeline file's folder): option -> list of absolute paths.
+    """Options of stage ``name`` that name a file (path-valued fields of its configuration), resolved against
+    ``base_dir`` (the pipeline file's folder): option -> list of absolute paths.
     """
-    import click
-
-    command = stage_command(name)
-    by_name = {p.name: p for p in command.params if isinstance(p, click.Option)}
-    out = {}
-    for key, value in options.items():
-        param = by_name[key]
-        if isinstance(param.type, (click.Path, click.File)) and not param.is_flag:
-            values = value if isinstance(value, list) else [value]
-            out[key] = [(Path(base_dir) / str(v)).resolve() for v in values]
-    return out
-
-
-def options_to_args(name: str, options: dict, /, *, base_dir=None) -> list[str]:
-    """Command-line arguments of stage ``name`` from its (validated) options.
-
-    Path-valued options are resolved against ``base_dir`` (the pipeline file's folder) when given, so a pipeline
-    runs the same from any working directory.
-    """
-    import click
-
-    command = stage_command(name)
-    by_name = {p.name: p for p in command.params if isinstance(p, click.Option)}
-    paths = path_options(name, options, base_dir=base_dir) if base_dir is not None else {}
-    args: list[str] = []
-    for key, value in options.items():
-        param = by_name[key]
-        if key in paths:
-            value = [str(p) for p in paths[key]] if isinstance(value, list) else str(paths[key][0])
-        long = max(param.opts, key=len)
-        if param.is_flag:
-            if value:
-                args.append(long)
-            elif param.secondary_opts:
-                args.append(max(param.secondary_opts, key=len))
-            continue
-        values = value if isinstance(value, list) else [value]
-        for v in values:
-            args.extend([long, _to_cli(v)])
-    return args
-
-
-def _to_cli(value) -> str:
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
+    paths = _path_fields(stage_config_type(name))
+    return {key: [(Path(base_dir) / str(value)).resolve()] for key, value in options.items()
+            if key in paths and value is not None}

@@ -1,9 +1,10 @@
-"""The study's stages, built from a pipeline file, each running one ``cyclecli`` command.
+"""The study's stages, built from a pipeline file, each calling one ``run_<stage>`` function of
+:mod:`cyclecli.stages` with its frozen configuration (the same functions the ``cyclecli`` commands call, so a
+pipeline stage writes exactly what the command writes).
 
-The stages invoke the click commands of the other stages programmatically (``command.main(args,
-standalone_mode=False)``), so the pipeline uses exactly the command-line contract of docs/design.md and none of
-the stages' internals. This is the one place where the pipeline layer calls into :mod:`cyclecli.cli`; the
-commands are imported only when their stage is built.
+Each stage's ``execute`` is a module-level function bound with :func:`functools.partial` to plain data (paths,
+the stage configuration), so that a Dask task pickles it by reference. It returns the stage's result record;
+the runner hands it to ``on_event("result", ...)`` with the paths under their final names.
 
 Output layout (inside the pipeline's ``output_dir``)::
 
@@ -26,14 +27,7 @@ from pathlib import Path
 
 from cyclecli.errors import UserInputError
 from cyclecli.pipeline.runner import STATE_FILE_NAME, Stage, StageOutcome, run_stages
-from cyclecli.pipeline.schema import (
-    STAGE_COMMANDS,
-    Pipeline,
-    criterion_label,
-    options_to_args,
-    path_options,
-    stage_command,
-)
+from cyclecli.pipeline.schema import Pipeline, criterion_label, path_options, stage_config
 
 logger = logging.getLogger(__name__)
 
@@ -45,33 +39,6 @@ STAGE_FOLDERS = {
     "report": "report",
 }
 """Stage name -> its subfolder of the pipeline's output folder."""
-
-
-def invoke_command(name: str, args: list[str], /, *, source=None) -> None:
-    """Run the command of stage ``name`` with ``args`` as if typed after ``cyclecli <command>``.
-
-    Raises
-    ------
-    UserInputError
-        The command's own user errors propagate unchanged; a click usage error (an option the command rejects)
-        or a non-zero exit becomes one naming the stage.
-    """
-    import click
-
-    command = stage_command(name, source=source)
-    prog = f"cyclecli {STAGE_COMMANDS[name]}"
-    logger.info("running: %s %s", prog, " ".join(args))
-    try:
-        rv = command.main(args=list(args), prog_name=prog, standalone_mode=False, obj={"verbose": 0})
-    except click.UsageError as exc:
-        raise UserInputError(f"'{prog}' rejected its arguments: {exc.format_message()}", path=source,
-                             key=name) from None
-    except click.Abort:
-        raise KeyboardInterrupt from None
-    if rv in (130, 143) and not isinstance(rv, bool):  # the command's own SIGINT / SIGTERM exit status
-        raise KeyboardInterrupt
-    if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
-        raise UserInputError(f"'{prog}' exited with status {rv}", path=source, key=name)
 
 
 def trial_files(trial_toml: Path, /) -> list[Path]:
@@ -135,11 +102,10 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
 
     if "sample_data" in st:
         cfg = st["sample_data"]
-        args = options_to_args("sample_data", cfg.options, base_dir=pipeline.base_dir)
+        config = stage_config("sample_data", cfg.options, source=src, base_dir=pipeline.base_dir)
         stages.append(Stage(
             key="sample_data", inputs=_option_inputs(pipeline, "sample_data"), parameters={"options": cfg.options},
-            output_dir=folder["sample_data"],
-            execute=lambda d, resume, a=args: invoke_command("sample_data", [*a, "--out", str(d)], source=src)))
+            output_dir=folder["sample_data"], execute=functools.partial(_run_sample_data, config)))
 
     if "process" in st:
         cfg = st["process"]
@@ -162,18 +128,13 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         else:
             raise UserInputError("no input: set 'trials' or add a [sample_data] stage", path=src,
                                  key="process.trials")
-        args = options_to_args("process", cfg.options, base_dir=pipeline.base_dir)
-
-        def run_process(d, resume, a=args, get=get_trials):
-            trials = get()
-            if not trials:
-                raise UserInputError("no trial metadata files (*.toml) to process", path=src, key="process")
-            invoke_command("process", [*map(str, trials), *a, "--out", str(d)], source=src)
-
+        config = stage_config("process", cfg.options, source=src, base_dir=pipeline.base_dir)
         params = {"options": cfg.options,
                   "trials": [str(t) for t in get_trials()] if cfg.trials else "sample_data"}
         stages.append(Stage(key="process", inputs=(*inputs, *_option_inputs(pipeline, "process")), parameters=params,
-                            output_dir=folder["process"], execute=run_process, produced_by=produced))
+                            output_dir=folder["process"], produced_by=produced,
+                            execute=functools.partial(_run_process, src, config, trial_inputs if cfg.trials else None,
+                                                      None if cfg.trials else folder["sample_data"])))
 
     if "inverse_dynamics" in st:
         cfg = st["inverse_dynamics"]
@@ -187,25 +148,20 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
             raise UserInputError("no input: set 'processed' or add a [process] stage", path=src,
                                  key="inverse_dynamics.processed")
         inputs = [proc]
-        extra = []
+        emg = None
         if cfg.emg_timing:
             emg = existing(cfg.emg_timing, "inverse_dynamics.emg_timing")
             inputs.append(emg)
-            extra = ["--emg-timing", str(emg)]
         elif "sample_data" in st and not cfg.processed:
             # the generator writes the EMG timing table beside its trials
             emg = folder["sample_data"] / "emg_timing.csv"
             inputs.append(emg)
             produced[emg] = "sample_data"
-            extra = ["--emg-timing", str(emg)]
-        args = options_to_args("inverse_dynamics", cfg.options, base_dir=pipeline.base_dir) + extra
-
-        def run_inverse(d, resume, a=args, proc=proc):
-            invoke_command("inverse_dynamics", [str(proc), *a, "--out", str(d)], source=src)
-
+        config = stage_config("inverse_dynamics", cfg.options, source=src, base_dir=pipeline.base_dir,
+                              emg_timing=None if emg is None else str(emg))
         stages.append(Stage(key="inverse_dynamics", inputs=(*inputs, *_option_inputs(pipeline, "inverse_dynamics")),
-                            parameters={"options": cfg.options},
-                            output_dir=folder["inverse_dynamics"], execute=run_inverse, produced_by=produced))
+                            parameters={"options": cfg.options}, output_dir=folder["inverse_dynamics"],
+                            execute=functools.partial(_run_inverse_dynamics, config, proc), produced_by=produced))
 
     targets_dir = None
     if "inverse_dynamics" in st:
@@ -238,13 +194,11 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
                 crit_arg = str(crit_path)
             if "initial" in run.overrides:
                 inputs.append(Path(run.overrides["initial"]))
-            args = options_to_args("optimize", base_options, base_dir=pipeline.base_dir)
-            if run.seed is not None:
-                args += ["--seed", str(run.seed)]
+            fixed = {"criterion": crit_arg} if run.seed is None else {"criterion": crit_arg, "seed": run.seed}
+            config = stage_config("optimize", base_options, source=src, base_dir=pipeline.base_dir, **fixed)
             config_file = base_config[0] if base_config else None
 
-            run_optimize = functools.partial(_run_optimize, src, tuple(args), crit_arg, tdir, dict(run.overrides),
-                                             config_file)
+            run_optimize = functools.partial(_run_optimize, config, tdir, dict(run.overrides), config_file)
 
             odir = folder["optimize"] / run.label
             result_dirs.append(odir)
@@ -273,14 +227,10 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
         else:
             raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
                                  key="report.targets")
-        args = options_to_args("report", cfg.options, base_dir=pipeline.base_dir)
-
-        def run_report(d, resume, a=args, r=tuple(rdirs), t=tdir):
-            invoke_command("report", [*map(str, r), "--targets", str(t), *a, "--out", str(d)], source=src)
-
+        config = stage_config("report", cfg.options, source=src, base_dir=pipeline.base_dir, targets=str(tdir))
         stages.append(Stage(key="report", inputs=(*rdirs, tdir, *_option_inputs(pipeline, "report")),
-                            parameters={"options": cfg.options},
-                            output_dir=folder["report"], execute=run_report, produced_by=produced))
+                            parameters={"options": cfg.options}, output_dir=folder["report"],
+                            execute=functools.partial(_run_report, config, tuple(rdirs)), produced_by=produced))
 
     if "study" in st:
         stages += _study_stages(pipeline, runs, folder, opt_targets, opt_produced)
@@ -443,17 +393,50 @@ def _study_stages(pipeline: Pipeline, runs, folder, targets_dir, targets_produce
     return stages
 
 
-def _run_optimize(src, args, criterion, targets_dir, overrides, config_file, d, resume):
-    """Execute one optimisation stage (module level: a Dask task pickles it by reference)."""
-    conf = []
+def _run_sample_data(config, out_dir, resume):
+    from cyclecli.stages.sample_data import run_sample_data
+
+    return run_sample_data(out_dir=out_dir, config=config)
+
+
+def _run_process(src, config, trials, sample_data_dir, out_dir, resume):
+    from cyclecli.stages.process import run_process
+
+    trials = list(trials) if trials is not None else sorted(Path(sample_data_dir).glob("*.toml"))
+    if not trials:
+        raise UserInputError("no trial metadata files (*.toml) to process", path=src, key="process")
+    return run_process(trials, out_dir=out_dir, config=config)
+
+
+def _run_inverse_dynamics(config, processed, out_dir, resume):
+    from cyclecli.stages.inverse_dynamics import run_inverse_dynamics
+
+    return run_inverse_dynamics([processed], out_dir=out_dir, config=config)
+
+
+def _run_optimize(config, targets_dir, overrides, config_file, d, resume):
+    """Execute one optimisation stage; an interruption (SIGINT, SIGTERM) becomes a KeyboardInterrupt."""
+    from cyclecli.optimize.run import OptimizationInterrupted
+    from cyclecli.stages import optimize as stage
+
     if overrides:
-        conf = ["--config", str(write_run_config(d / RUN_CONFIG_NAME, base=config_file, overrides=overrides))]
-    elif config_file is not None:
-        conf = ["--config", str(config_file)]
+        config_file = write_run_config(d / RUN_CONFIG_NAME, base=config_file, overrides=overrides)
     # an interrupted stage's folder is continued if it holds a checkpoint (a fresh one is empty)
-    res = ["--resume", "auto"] if resume else []
-    invoke_command("optimize", ["--targets", str(targets_dir), "--criterion", criterion, *args, *conf, *res,
-                                "--out", str(d)], source=src)
+    config = dataclasses.replace(config, config=None if config_file is None else str(config_file),
+                                 resume=stage.ResumeMode.AUTO if resume else stage.ResumeMode.NEVER)
+    logger.info("running: optimize %s into %s", config.criterion, d)
+    try:
+        return stage.run_optimize(str(targets_dir), out_dir=str(d), config=config)
+    except OptimizationInterrupted as exc:
+        logger.info("optimize %s interrupted (%s evaluations); the stage resumes from its checkpoint",
+                    config.criterion, exc.n_eval)
+        raise KeyboardInterrupt from None
+
+
+def _run_report(config, result_dirs, out_dir, resume):
+    from cyclecli.stages.report import run_report
+
+    return run_report([str(r) for r in result_dirs], out_dir=str(out_dir), config=config)
 
 
 def _initial_state(result_dir, specs, out_dir, resume):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 import logging
 from pathlib import Path
 
@@ -13,7 +14,17 @@ from cyclecli.report.results import muscle_table, read_results, read_targets
 
 logger = logging.getLogger(__name__)
 
-FIGURE_FORMATS = ("png", "pdf")
+
+
+class FigureFormat(enum.StrEnum):
+    """File format of the report's figures."""
+
+    PNG = "png"
+    PDF = "pdf"
+
+
+FIGURE_FORMATS = tuple(f.value for f in FigureFormat)
+"""The figure formats, as strings (the default of :func:`build_report`: both)."""
 
 
 @dataclasses.dataclass(frozen=True)
