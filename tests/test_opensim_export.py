@@ -185,7 +185,7 @@ def test_opensim_export_reproduces_opensims_own_gait2392_numbers(osim, reference
 def test_opensim_bicycle_geometry_closes_cyclecli_loops(osim, tmp_path):
     """At cyclecli's states, the exported crank, pelvis and legs put each foot's spindle on its crank arm."""
     from cyclecli.api import simulate
-    from cyclecli.io.opensim import _leg_angles
+    from cyclecli.io.opensim import leg_angles
 
     model = load_model()
     f = tmp_path / "b.osim"
@@ -201,7 +201,7 @@ def test_opensim_bicycle_geometry_closes_cyclecli_loops(osim, tmp_path):
         th = float(h["theta"][k])
         cs.get("crank_angle").setValue(s, -th, False)
         for side, dth, phi in (("r", 0.0, h["phi_R"][k]), ("l", np.pi, h["phi_L"][k])):
-            z = _leg_angles(model, np.array([th + dth]), np.array([phi]))[0]
+            z = leg_angles(model, np.array([th + dth]), np.array([phi]))[0]
             cs.get(f"hip_flexion_{side}").setValue(s, float(z[0]), False)
             cs.get(f"knee_angle_{side}").setValue(s, float(-z[1]), False)
             cs.get(f"ankle_angle_{side}").setValue(s, float(z[2]), False)

@@ -12,7 +12,7 @@ from cyclecli.errors import UserInputError
 from cyclecli.io.tables import read_table, write_table
 from cyclecli.report import style
 from cyclecli.report.build import build_report
-from cyclecli.report.figures import _arcs, negative_work_J, positive_work_J
+from cyclecli.report.figures import circular_arcs, negative_work_J, positive_work_J
 
 
 def png_size(path):
@@ -48,13 +48,13 @@ def test_every_figure_written_non_empty_with_expected_size(tmp_path):
 
 
 def test_circular_intervals_split_at_zero():
-    assert _arcs(20.0, 200.0) == [(20.0, 180.0)]
-    pieces = _arcs(340.0, 130.0)
+    assert circular_arcs(20.0, 200.0) == [(20.0, 180.0)]
+    pieces = circular_arcs(340.0, 130.0)
     assert pieces == [(340.0, 20.0), (0.0, 130.0)]
     assert sum(w for _, w in pieces) == pytest.approx(150.0)  # circular length offset - onset (mod 360)
-    assert _arcs(-10.0, 370.0) == [(350.0, 10.0), (0.0, 10.0)]
-    assert _arcs(0.0, 360.0) == [(0.0, 360.0)]      # whole revolution, as the model reads it
-    assert _arcs(90.0, 90.0) == [(90.0, 0.0)]       # empty block
+    assert circular_arcs(-10.0, 370.0) == [(350.0, 10.0), (0.0, 10.0)]
+    assert circular_arcs(0.0, 360.0) == [(0.0, 360.0)]      # whole revolution, as the model reads it
+    assert circular_arcs(90.0, 90.0) == [(90.0, 0.0)]       # empty block
 
 
 def test_negative_work_of_a_sinusoid_is_analytic():

@@ -159,18 +159,18 @@ def test_duplicate_criterion_and_missing_column_are_user_errors(tmp_path):
 
 
 def test_results_against_other_targets_are_flagged(tmp_path, caplog):
-    from cyclecli.report.build import _check_same_targets
+    from cyclecli.report.build import check_same_targets
 
     targets_dir, dirs = study(tmp_path, criteria=("J7",))
     targets = read_targets(targets_dir)
     res = read_results(dirs)[0]
-    assert _check_same_targets(res, targets)
+    assert check_same_targets(res, targets)
     other = write_targets(tmp_path / "other")
     df, meta = read_table(other / "targets.parquet")
     df.loc[df["quantity"] == "hip_moment", "mean"] += 5.0
     write_table(df, other / "targets.parquet", kind="targets", schema_version=1, sd_floor=meta["sd_floor"])
     with caplog.at_level(logging.WARNING):
-        assert not _check_same_targets(res, read_targets(other))
+        assert not check_same_targets(res, read_targets(other))
     assert "hip_moment" in caplog.text
 
 

@@ -308,7 +308,7 @@ def batch(X):
 if __name__ == "__main__":
     ev = ParallelBatchEvaluator(batch, workers=2, backend="processes")
     ev(np.zeros((4, 27)))
-    print("workers", *[p.pid for p in ev._pool._processes.values()], flush=True)
+    print("workers", *ev.worker_pids(), flush=True)
     time.sleep(600)
 """
 

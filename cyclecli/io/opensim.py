@@ -509,7 +509,10 @@ def rad_to_deg(x, /):
     return np.asarray(x, dtype=float) * (180.0 / math.pi)
 
 
-def _leg_angles(model, theta, phi, /):
+def leg_angles(model, theta, phi, /):
+    """Joint angles ``z`` of the leg (as :func:`cyclecli.model.kinematics.leg_configuration`) at crank angles
+    ``theta`` and pedal angles ``phi`` (rad, arrays of one shape): what the exported coordinates are set to.
+    """
     from cyclecli.model.kinematics import leg_configuration
 
     z, _ = leg_configuration(theta, phi, geo=model.geo, tx_table=model.knee.tx_table, ty_table=model.knee.ty_table)
@@ -548,8 +551,8 @@ def result_storages(result, model, /) -> dict:
     keep = np.r_[True, np.diff(t) > 0]  # a repeated time stamp (a recorded edge) is not valid in a storage file
     t = t[keep]
     theta = np.asarray(h["theta"], dtype=float)[keep]
-    angles = {"r": _leg_angles(model, theta, np.asarray(h["phi_R"], dtype=float)[keep]),
-              "l": _leg_angles(model, theta + math.pi, np.asarray(h["phi_L"], dtype=float)[keep])}
+    angles = {"r": leg_angles(model, theta, np.asarray(h["phi_R"], dtype=float)[keep]),
+              "l": leg_angles(model, theta + math.pi, np.asarray(h["phi_L"], dtype=float)[keep])}
     # the crank turns counter-clockwise positive in OpenSim: crank_angle = -theta (conventions: clockwise, seen
     # from the right, is the pedaling direction)
     crank = -theta

@@ -66,7 +66,7 @@ def compare_one_revolution(model, pattern, /, *, revolution: int = 4, accuracy: 
     """
     import opensim as osim
 
-    from cyclecli.io.opensim import _leg_angles, component_names, leg_model_xml
+    from cyclecli.io.opensim import component_names, leg_angles, leg_model_xml
     from cyclecli.model.musclegeometry import load_muscle_geometry
     from cyclecli.model.simulate import simulate
 
@@ -106,8 +106,8 @@ def compare_one_revolution(model, pattern, /, *, revolution: int = 4, accuracy: 
     s = m.initSystem()
     cs = m.getCoordinateSet()
     th0 = float(theta[k0])
-    zr = _leg_angles(model, np.array([th0]), np.array([h["phi_R"][k0]]))[0]
-    zl = _leg_angles(model, np.array([th0 + math.pi]), np.array([h["phi_L"][k0]]))[0]
+    zr = leg_angles(model, np.array([th0]), np.array([h["phi_R"][k0]]))[0]
+    zl = leg_angles(model, np.array([th0 + math.pi]), np.array([h["phi_L"][k0]]))[0]
     cs.get("crank_angle").setValue(s, -th0, False)
     for side, z in (("r", zr), ("l", zl)):
         cs.get(f"hip_flexion_{side}").setValue(s, float(z[0]), False)
@@ -120,7 +120,7 @@ def compare_one_revolution(model, pattern, /, *, revolution: int = 4, accuracy: 
                          ("ankle_angle_r", "ankle_d_R", 1.0)):
         cs.get(c).setSpeedValue(s, float(sign * h[key][k0]))
     dt = 1e-6
-    zl2 = _leg_angles(model, np.array([th0 + math.pi + dt * h["theta_d"][k0]]),
+    zl2 = leg_angles(model, np.array([th0 + math.pi + dt * h["theta_d"][k0]]),
                       np.array([h["phi_L"][k0] + dt * h["phi_L_d"][k0]]))[0]
     for c, j, sign in (("hip_flexion_l", 0, 1.0), ("knee_angle_l", 1, -1.0), ("ankle_angle_l", 2, 1.0)):
         cs.get(c).setSpeedValue(s, float(sign * (zl2[j] - zl[j]) / dt))

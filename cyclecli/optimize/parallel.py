@@ -273,6 +273,12 @@ class ParallelBatchEvaluator:
         chunks = [c for c in np.array_split(X, min(self.workers, X.shape[0])) if c.shape[0]]
         return BatchOutcome.concatenate(self._pool.map(_run_chunk, chunks))
 
+    def worker_pids(self) -> tuple[int, ...]:
+        """Process ids of the worker processes started so far (none with the threads backend)."""
+        pool = self._pool
+        # ProcessPoolExecutor offers no public handle on its processes; _processes is the dict pid -> Process
+        return tuple((getattr(pool, "_processes", None) or {}).keys()) if pool is not None else ()
+
     def kill(self):
         """Kill the worker processes at once (SIGKILL) and reap them; for an interrupt, where a worker may be
         busy for a minute (numba compiling) and its chunk is not wanted any more.

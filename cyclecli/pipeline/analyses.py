@@ -338,7 +338,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
     if nw:
         work = {}
         for c in nw:
-            curves = figures._muscle_curves(muscle_table(first[c]))
+            curves = figures.muscle_curves(muscle_table(first[c]))
             work[c] = {m: (v[0], figures.negative_work_J(v[2], v[4])) for m, v in curves.items()}
         muscles = list(work[nw[0]])
         hl = set(plan.negative_work_highlight)

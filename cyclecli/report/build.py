@@ -54,7 +54,7 @@ class ReportOutput:
     energetics: dict = dataclasses.field(default_factory=dict)
 
 
-def _check_same_targets(result, targets, /, *, rtol: float = 1e-6) -> bool:
+def check_same_targets(result, targets, /, *, rtol: float = 1e-6) -> bool:
     """Warn when a result was optimised against other target curves than those of ``--targets``.
 
     Table 2 uses each result's own ``target_mean`` (what its criterion saw) while Figure 3 draws the targets
@@ -130,7 +130,7 @@ def build_report(result_dirs, targets_dir, out_dir, /, *, muscle_criterion: str 
             logger.warning("muscle-level figures skipped: %s", exc)
             chosen = None
     for r in results:
-        _check_same_targets(r, targets)
+        check_same_targets(r, targets)
     table = tables.build_table2(results, targets)
     paper = tables.read_paper_table2()
     energetics = energetics_rows(results)

@@ -128,7 +128,7 @@ def figure3_tracking(targets, results, stem, /, *, formats=("png", "pdf")):
     return paths, caption
 
 
-def _arcs(onset_deg: float, offset_deg: float):
+def circular_arcs(onset_deg: float, offset_deg: float):
     """Pieces of the circular interval from onset to offset (pedaling direction) as (start, width) in [0, 360].
 
     As in :class:`cyclecli.model.excitation.GroupExcitation`: equal onset and offset mean an empty block, unless
@@ -208,7 +208,7 @@ def figure4_emg_timing(targets, results, stem, /, *, formats=("png", "pdf")):
                 row = emg.loc[emg_group]
                 on, off = float(row["onset_deg"]), float(row["offset_deg"])
                 est = emg_group in estimates
-                ax.broken_barh(_arcs(on, off), (y - bar_h / 2, bar_h), facecolors=style.TARGET_COLOUR,
+                ax.broken_barh(circular_arcs(on, off), (y - bar_h / 2, bar_h), facecolors=style.TARGET_COLOUR,
                                alpha=0.45 if est else 0.75, hatch="////" if est else None, edgecolor="white",
                                linewidth=0.0, label=None if "emg" in legend_done else "subjects' EMG")
                 legend_done.add("emg")
@@ -225,7 +225,7 @@ def figure4_emg_timing(targets, results, stem, /, *, formats=("png", "pdf")):
                 ex = r.excitations[g]
                 colour = style.criterion_colour(r.criterion, i)
                 off_group = ex["magnitude"] <= MAGNITUDE_OFF
-                ax.broken_barh(_arcs(ex["onset_deg"], ex["offset_deg"]), (y - bar_h / 2, bar_h * 0.8),
+                ax.broken_barh(circular_arcs(ex["onset_deg"], ex["offset_deg"]), (y - bar_h / 2, bar_h * 0.8),
                                facecolors="none" if off_group else colour, edgecolors=colour,
                                linewidth=0.8 if off_group else 0.0,
                                label=None if r.criterion in legend_done else r.criterion)
@@ -344,7 +344,7 @@ def _periodic_signed_work(time_s, power_W):
     return float(pos), float(neg)
 
 
-def _muscle_curves(sim):
+def muscle_curves(sim):
     """Muscle -> (group, crank angle, time, force, fibre power), muscles in file order.
 
     The power is the fibre power ``fiber_power_W`` (cyclecli.model.work); results written before that column
@@ -390,7 +390,7 @@ def muscle_figures(result, sim, stem_prefix, /, *, formats=("png", "pdf")):
     work : dict
         Muscle -> (positive work J, negative work J).
     """
-    curves = _muscle_curves(sim)
+    curves = muscle_curves(sim)
     names = list(curves)
     nrows, ncols = _grid(len(names))
     crit = result.criterion
