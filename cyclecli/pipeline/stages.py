@@ -353,8 +353,8 @@ def _toml_text(raw: dict) -> str:
 
 
 def _study_stages(pipeline: Pipeline, runs, folder, targets_dir, targets_produced) -> list[Stage]:
-    """``study.initial_state`` and ``study.report`` (see :mod:`cyclecli.pipeline.analyses`)."""
-    from cyclecli.pipeline import analyses
+    """``study.initial_state`` and ``study.report`` (see :mod:`cyclecli.stages.study`)."""
+    from cyclecli.stages import study as analyses
 
     study = pipeline.stages["study"]
     out = pipeline.output_dir / "study"
@@ -440,13 +440,13 @@ def _run_report(config, result_dirs, out_dir, resume):
 
 
 def _initial_state(result_dir, specs, out_dir, resume):
-    from cyclecli.pipeline.analyses import initial_state_analysis
+    from cyclecli.stages.study import initial_state_analysis
 
     initial_state_analysis(result_dir, specs, out_dir)
 
 
 def _study_report(plan, targets_dir, out_dir, resume):
-    from cyclecli.pipeline.analyses import study_report
+    from cyclecli.stages.study import study_report
 
     study_report(plan, targets_dir, out_dir)
 
