@@ -116,25 +116,23 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
                 if not matches:
                     raise UserInputError(f"no trial file matches {pattern!r}", path=src, key="process.trials")
                 trials.extend(Path(m) for m in matches)
-            trial_inputs = tuple(trials)
+            trial_inputs, sample_dir = tuple(trials), None
             produced = {}
-            get_trials = lambda: list(trial_inputs)  # noqa: E731
             inputs = tuple(f for t in trial_inputs for f in trial_files(t))
         elif "sample_data" in st:
-            sd = folder["sample_data"]
-            inputs = (sd,)
-            produced = {sd: "sample_data"}
-            get_trials = lambda sd=sd: sorted(sd.glob("*.toml"))  # noqa: E731
+            # the trials the sample_data stage writes, listed when the stage runs
+            trial_inputs, sample_dir = None, folder["sample_data"]
+            inputs = (sample_dir,)
+            produced = {sample_dir: "sample_data"}
         else:
             raise UserInputError("no input: set 'trials' or add a [sample_data] stage", path=src,
                                  key="process.trials")
         config = stage_config("process", cfg.options, source=src, base_dir=pipeline.base_dir)
         params = {"options": cfg.options,
-                  "trials": [str(t) for t in get_trials()] if cfg.trials else "sample_data"}
+                  "trials": [str(t) for t in trial_inputs] if trial_inputs is not None else "sample_data"}
         stages.append(Stage(key="process", inputs=(*inputs, *_option_inputs(pipeline, "process")), parameters=params,
                             output_dir=folder["process"], produced_by=produced,
-                            execute=functools.partial(_run_process, src, config, trial_inputs if cfg.trials else None,
-                                                      None if cfg.trials else folder["sample_data"])))
+                            execute=functools.partial(_run_process, src, config, trial_inputs, sample_dir)))
 
     if "inverse_dynamics" in st:
         cfg = st["inverse_dynamics"]
