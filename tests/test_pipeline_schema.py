@@ -100,3 +100,51 @@ def test_shipped_pipelines_load(name):
             pytest.skip(str(exc))
         raise
     assert "report" in pipe.stages and "optimize" in pipe.stages
+
+
+@pytest.mark.parametrize("name", ["sample_data", "process", "inverse_dynamics", "optimize", "report"])
+def test_stage_config_is_the_command_s_options(name):
+    """A pipeline stage table is checked against the stage's configuration dataclass; that dataclass has the
+    command's options (names, defaults, enum choices), so a pipeline key and a command-line option are one thing.
+    """
+    import dataclasses
+    import enum
+    import importlib
+    import typing
+
+    import click
+
+    from cyclecli.cli.main import COMMANDS
+    from cyclecli.pipeline.schema import STAGE_COMMANDS, stage_config_type
+
+    cls = stage_config_type(name)
+    command = importlib.import_module(COMMANDS[STAGE_COMMANDS[name]][0]).command
+    options = {p.name: p for p in command.params if isinstance(p, click.Option)}
+    inputs = {"out", "out_dir"} | ({"targets"} if name == "optimize" else set())
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    assert set(fields) == set(options) - inputs
+    hints = typing.get_type_hints(cls)
+    for key, f in fields.items():
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        value = lambda v: v.value if isinstance(v, enum.Enum) else v  # noqa: E731
+        expected = options[key].default
+        if options[key].required:  # set by the pipeline (targets of the report)
+            continue
+        if not isinstance(expected, (str, int, float, bool, list, tuple, type(None))):  # click's "no default"
+            expected = () if options[key].multiple else None
+        expected = tuple(expected) if isinstance(expected, (list, tuple)) else expected
+        got = tuple(value(v) for v in default) if isinstance(default, tuple) else value(default)
+        assert got == expected, key
+        if isinstance(options[key].type, click.Choice):
+            enums = [a for a in typing.get_args(hints[key]) or (hints[key],) if isinstance(a, type)]
+            enums += [b for a in typing.get_args(hints[key]) for b in typing.get_args(a) if isinstance(b, type)]
+            choices = [[m.value for m in e] for e in enums if issubclass(e, enum.Enum)]
+            assert choices == [list(options[key].type.choices)], key
+
+
+def test_stage_config_resolves_its_paths_against_the_pipeline_folder(tmp_path):
+    cfg = stage_config("optimize", {"config": "sub/opt.toml", "maxevl": 7}, base_dir=tmp_path, criterion="J6")
+    assert cfg.config == str((tmp_path / "sub" / "opt.toml").resolve())
+    assert (cfg.maxevl, cfg.criterion, cfg.seed) == (7, "J6", 0)
+    with pytest.raises(UserInputError, match=r"\[optimize.workers\]"):
+        stage_config("optimize", {"workers": 0}, source=tmp_path / "p.toml")
