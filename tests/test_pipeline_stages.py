@@ -101,7 +101,7 @@ def test_whole_pipeline_with_a_stand_in_optimizer(tiny, monkeypatch):
     calls = []
     interrupt = {"J7": True}
 
-    def fake(targets, /, *, out_dir, config):
+    def fake(targets, /, *, out_dir, config, progress=None):
         crit, out = config.criterion, Path(out_dir)
         calls.append((crit, config.resume is ResumeMode.AUTO))
         assert Path(targets).name == "inverse_dynamics" and config.maxevl == 10

@@ -78,6 +78,16 @@ class _ProgressView:
         self._last = p
 
 
+def progress_view(config, /) -> _ProgressView:
+    """The annealer's progress display for an optimisation of ``config`` (an ``OptimizeStageConfig``): its
+    budget is ``maxevl`` or the ``[anneal] maxevl`` of its configuration file.
+    """
+    from cyclecli.stages.optimize import load_optimize_config
+
+    return _ProgressView(config.maxevl if config.maxevl is not None else
+                         load_optimize_config(config.config).anneal.maxevl)
+
+
 @click.command("optimize")
 @click.option("--targets", "targets", required=True, type=click.Path(path_type=str),
               help="Targets folder of `cyclecli inverse-dynamics` (targets.parquet, emg_targets.parquet).")
@@ -116,14 +126,13 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
     exactly the result of an uninterrupted run with the same seed, counters included, even after a kill -9.
     """
     from cyclecli.optimize.run import OptimizationInterrupted
-    from cyclecli.stages.optimize import OptimizeStageConfig, load_optimize_config, run_optimize
+    from cyclecli.stages.optimize import OptimizeStageConfig, run_optimize
 
     stage_config = OptimizeStageConfig(
         criterion=criterion, config=config, seed=seed, workers=workers, maxevl=maxevl, resume=ResumeMode(resume),
         force=force, emg_weight_reading=None if emg_weight_reading is None else EmgWeightReading(emg_weight_reading))
-    budget = maxevl if maxevl is not None else load_optimize_config(config).anneal.maxevl
     try:
-        with _ProgressView(budget) as view:
+        with progress_view(stage_config) as view:
             done = run_optimize(targets, out_dir=out, config=stage_config, progress=view)
     except OptimizationInterrupted as exc:
         if exc.checkpoint_path is None:

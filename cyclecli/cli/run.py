@@ -19,6 +19,17 @@ PRESENTERS = {
 """Stage name -> the command module whose ``show(result, rename=...)`` prints what the stage did."""
 
 
+def _progress(stage_name: str, config, /):
+    """What a serial pipeline run shows while a stage works: the optimiser's temperatures (as `cyclecli optimize`)."""
+    import contextlib
+
+    if stage_name == "optimize":
+        from cyclecli.cli.optimize import progress_view
+
+        return progress_view(config)
+    return contextlib.nullcontext()
+
+
 def _renamer(output_dir):
     """Path in the stage's ``<output>.partial`` folder -> the same path under ``<output>`` (where it is now)."""
     from cyclecli.pipeline.runner import partial_dir
@@ -84,7 +95,7 @@ def command(pipeline_file, force, only, dry_run, scheduler, local_workers):
 
     try:
         outcomes = run_pipeline(pipeline, force=force, only=only, on_event=on_event, dry_run=dry_run,
-                                scheduler=scheduler, local_workers=local_workers)
+                                scheduler=scheduler, local_workers=local_workers, progress=_progress)
     except Exception:
         where = f" in stage '{current['key']}'" if current["key"] else ""
         say(f"pipeline stopped{where}: outputs of the finished stages are kept; fix the problem and re-run to "

@@ -18,6 +18,8 @@ Output layout (inside the pipeline's ``output_dir``)::
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import functools
 import glob
@@ -39,6 +41,10 @@ STAGE_FOLDERS = {
     "report": "report",
 }
 """Stage name -> its subfolder of the pipeline's output folder."""
+
+STAGE_PROGRESS = contextvars.ContextVar("cyclecli_stage_progress", default=None)
+"""In a serial run: ``factory(stage_name, config)`` -> a context manager yielding the stage's progress callback
+(``cyclecli run`` shows the optimiser's temperatures with it), or None; a Dask task never sees it."""
 
 
 def trial_files(trial_toml: Path, /) -> list[Path]:
@@ -423,8 +429,10 @@ def _run_optimize(config, targets_dir, overrides, config_file, d, resume):
     config = dataclasses.replace(config, config=None if config_file is None else str(config_file),
                                  resume=stage.ResumeMode.AUTO if resume else stage.ResumeMode.NEVER)
     logger.info("running: optimize %s into %s", config.criterion, d)
+    factory = STAGE_PROGRESS.get()
     try:
-        return stage.run_optimize(str(targets_dir), out_dir=str(d), config=config)
+        with factory("optimize", config) if factory is not None else contextlib.nullcontext() as progress:
+            return stage.run_optimize(str(targets_dir), out_dir=str(d), config=config, progress=progress)
     except OptimizationInterrupted as exc:
         logger.info("optimize %s interrupted (%s evaluations); the stage resumes from its checkpoint",
                     config.criterion, exc.n_eval)
@@ -451,13 +459,17 @@ def _study_report(plan, targets_dir, out_dir, resume):
 
 def run_pipeline(pipeline: Pipeline, /, *, force: bool = False, only: str | None = None,
                  on_event=None, dry_run: bool = False, scheduler: str | None = None,
-                 local_workers: int | None = None) -> list[StageOutcome]:
+                 local_workers: int | None = None, progress=None) -> list[StageOutcome]:
     """Run a loaded pipeline (see :func:`cyclecli.pipeline.runner.run_stages` for ``force``, ``only``,
     ``on_event``, ``dry_run``, ``scheduler``, ``local_workers``); the state file is
-    ``<output_dir>/pipeline_state.json``.
+    ``<output_dir>/pipeline_state.json``. ``progress``: see :data:`STAGE_PROGRESS` (serial runs).
     """
     stages = build_stages(pipeline)
     if not dry_run:
         pipeline.output_dir.mkdir(parents=True, exist_ok=True)
-    return run_stages(stages, state_path=pipeline.output_dir / STATE_FILE_NAME, force=force, only=only,
-                      on_event=on_event, dry_run=dry_run, scheduler=scheduler, local_workers=local_workers)
+    token = STAGE_PROGRESS.set(progress)
+    try:
+        return run_stages(stages, state_path=pipeline.output_dir / STATE_FILE_NAME, force=force, only=only,
+                          on_event=on_event, dry_run=dry_run, scheduler=scheduler, local_workers=local_workers)
+    finally:
+        STAGE_PROGRESS.reset(token)
