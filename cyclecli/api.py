@@ -1,7 +1,8 @@
 """The Python API: the study's stages for notebooks and scripts (docs/python-api.md).
 
-Each function runs one stage exactly as its ``cyclecli`` command does (the same readers, core and writers) and
-returns a small frozen result record holding pandas DataFrames, so a notebook never has to re-read the files::
+Each function runs one stage exactly as its ``cyclecli`` command does (it calls the same ``run_<stage>`` of
+:mod:`cyclecli.stages`) and returns a small frozen result record holding pandas DataFrames, so a notebook never
+has to re-read the files::
 
     from cyclecli import api
     proc = api.process("sample_data/", out_dir="work/processed")

@@ -40,7 +40,7 @@ STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "optimize", "report
 """Stage names in execution order."""
 
 PIPELINE_ONLY_STAGES = ("study",)
-"""Stages that run pipeline functions rather than a ``cyclecli`` command (no command options)."""
+"""Stages without a configuration dataclass of their own (their keys are all structural)."""
 
 STAGE_CONFIGS = {
     "sample_data": ("cyclecli.stages.sample_data", "SampleDataConfig"),
@@ -315,7 +315,7 @@ def load_pipeline(path, /) -> Pipeline:
     ------
     UserInputError
         Missing file, TOML syntax error, missing ``[pipeline]`` table, unknown stage, unknown or reserved key,
-        a value of the wrong type, or a stage whose command is not installed.
+        a value of the wrong type or one its stage configuration rejects.
     """
     path = Path(path).resolve()
     raw = load_toml(path)
