@@ -446,15 +446,15 @@ def _run_report(config, result_dirs, out_dir, resume):
 
 
 def _initial_state(result_dir, specs, out_dir, resume):
-    from cyclecli.stages.study import initial_state_analysis
+    from cyclecli.stages.study import InitialStateConfig, run_initial_state
 
-    initial_state_analysis(result_dir, specs, out_dir)
+    run_initial_state(result_dir, out_dir=out_dir, config=InitialStateConfig(states=tuple(specs)))
 
 
 def _study_report(plan, targets_dir, out_dir, resume):
-    from cyclecli.stages.study import study_report
+    from cyclecli.stages.study import run_study_report
 
-    study_report(plan, targets_dir, out_dir)
+    run_study_report(targets_dir, out_dir=out_dir, config=plan)
 
 
 def run_pipeline(pipeline: Pipeline, /, *, force: bool = False, only: str | None = None,

@@ -2,11 +2,11 @@
 
 Two pipeline stages of the ``[study]`` table (docs/pipelines.md):
 
-* ``study.initial_state`` (:func:`initial_state_analysis`): the optimum excitations of one criterion simulated
+* ``study.initial_state`` (:func:`run_initial_state`): the optimum excitations of one criterion simulated
   from the default initial state and from other initial states (muscle lengths and velocities); the largest
   difference of the 4th-revolution curves. NH98, Discussion: "The simulations were insensitive to the initial
   state (e.g., muscle length and velocity) since the tracking error was computed after the third cycle".
-* ``study.report`` (:func:`study_report`): Table 2 as mean +- SD over seeds beside the paper's Table 2, the
+* ``study.report`` (:func:`run_study_report`): Table 2 as mean +- SD over seeds beside the paper's Table 2, the
   measured ranking of the criteria beside the paper's, the start-point spread (NH98: "the initial controls had
   no influence on the resulting rms errors"), the change of each Table 2 row with the peak isometric force
   scaled by +-10 % (NH98: "insensitive"), J6 confined to +-2 SD of the EMG timing, the negative muscle work per
@@ -76,7 +76,21 @@ class StudyPlan:
 # initial-state sensitivity
 # ----------------------------------------------------------------------------------------------------------
 
-def initial_state_analysis(result_dir, specs, out_dir, /) -> Path:
+@dataclasses.dataclass(frozen=True)
+class InitialStateConfig:
+    """The initial states of :func:`run_initial_state`.
+
+    Attributes
+    ----------
+    states : tuple of dict
+        :class:`cyclecli.pipeline.schema.InitialStateSpec` as dicts (name, cadence_rpm, pedal_angle_offset_deg,
+        activation, fiber_length_scale).
+    """
+
+    states: tuple = ()
+
+
+def run_initial_state(result_dir, /, *, out_dir, config: InitialStateConfig) -> Path:
     """Simulate a result's excitations from several initial states; write the 4th-revolution differences.
 
     Parameters
@@ -84,9 +98,6 @@ def initial_state_analysis(result_dir, specs, out_dir, /) -> Path:
     result_dir : path-like
         Optimisation result folder (``excitations.toml``, ``result.json``: its model, revolutions and peak-force
         factor are used).
-    specs : sequence of dict
-        :class:`cyclecli.pipeline.schema.InitialStateSpec` as dicts (name, cadence_rpm, pedal_angle_offset_deg,
-        activation, fiber_length_scale).
     out_dir : path-like
         Writes ``initial_state.csv`` (state, quantity, max_abs_difference, unit, range_of_default,
         relative_difference) and ``initial_state.md``.
@@ -109,7 +120,7 @@ def initial_state_analysis(result_dir, specs, out_dir, /) -> Path:
                                   peak_force_scale=float(cfg.get("peak_force_scale", 1.0)))
     model, cm = sim_src.model, sim_src.compiled
     pattern = read_excitations(result_dir / "excitations.toml")
-    states = [{"name": "default"}, *[dict(s) for s in specs]]
+    states = [{"name": "default"}, *[dict(s) for s in config.states]]
     curves, summary = {}, {}
     for s in states:
         y0 = initial_state(model, pattern, compiled=cm, cadence_rpm=s.get("cadence_rpm"),
@@ -203,15 +214,16 @@ def _cell(mean: float, sd: float) -> str:
     return f"{mean:.1f}" if not math.isfinite(sd) else f"{mean:.1f} ± {sd:.1f}"
 
 
-def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
+def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
     """Write the study's tables, figures and ``report.md`` (see the module docstring).
 
     Parameters
     ----------
-    plan : StudyPlan
     targets_dir : path-like
         Targets folder of ``cyclecli inverse-dynamics``.
     out_dir : path-like
+    config : StudyPlan
+        Which result folder is which run.
 
     Returns
     -------
@@ -222,6 +234,7 @@ def study_report(plan: StudyPlan, targets_dir, out_dir, /) -> Path:
     from cyclecli.report.results import muscle_table, read_result, read_targets
     from cyclecli.report.tables import PHYSICAL_ROWS, ROW_LABELS, ROW_UNITS, TABLE2_ROWS
 
+    plan = config
     out = Path(out_dir)
     targets = read_targets(targets_dir)
     paper = paper_table2()
