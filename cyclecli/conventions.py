@@ -194,12 +194,6 @@ def crank_torque(force_xy_N, /, *, crank_angle_rad, crank_length_m):
     return crank_length_m * (f[..., 0] * np.cos(th) - f[..., 1] * np.sin(th))
 
 
-def segment_angle(proximal_xy, distal_xy, /):
-    """Absolute segment angle (rad, counter-clockwise from +x) of the vector proximal -> distal."""
-    d = np.asarray(distal_xy, dtype=float) - np.asarray(proximal_xy, dtype=float)
-    return np.arctan2(d[..., 1], d[..., 0])
-
-
 def joint_angles_from_segments(thigh_rad, shank_rad, foot_rad, /):
     """Reported joint angles from absolute segment angles.
 
@@ -222,11 +216,6 @@ def joint_angles_from_segments(thigh_rad, shank_rad, foot_rad, /):
     knee = np.mod(thigh - shank + np.pi, 2 * np.pi) - np.pi
     ankle = np.mod(foot - shank - np.pi / 2.0 + np.pi, 2 * np.pi) - np.pi
     return hip, knee, ankle
-
-
-def wrap_deg(angle_deg, /):
-    """Wrap crank angles in degrees to [0, 360)."""
-    return np.mod(np.asarray(angle_deg, dtype=float), 360.0)
 
 
 def circular_difference_deg(a_deg, b_deg, /):

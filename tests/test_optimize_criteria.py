@@ -95,7 +95,7 @@ def test_all_points_reading_of_w_counts_every_tracking_point():
     sim = types.SimpleNamespace(tracked=tracked, mean_cadence_rpm=np.full(3, 90.0), ok=np.ones(3, bool),
                                 delta_kinetic_energy_J=np.zeros(3), brake_work_J=np.full(3, 150.0))
     for reading, w in (("time_steps", 6.25), ("all_points", 43.75)):
-        prob = ExcitationProblem(lambda X_: sim, j7, t, settings=ProblemSettings(emg_weight_reading=reading))
+        prob = ExcitationProblem(lambda _X: sim, j7, t, settings=ProblemSettings(emg_weight_reading=reading))
         np.testing.assert_allclose(prob.penalised(X, sim), j6 + w * emg_timing_term(X, t), rtol=1e-12)
     with pytest.raises(ValueError):
         ProblemSettings(emg_weight_reading="per_muscle")

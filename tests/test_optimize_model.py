@@ -11,7 +11,7 @@ from cyclecli.optimize.parallel import ModelBatchSimulator, ParallelBatchEvaluat
 from cyclecli.optimize.problem import ExcitationProblem, ProblemSettings
 from cyclecli.optimize.run import AnnealSettings, optimize
 
-simulate_module = pytest.importorskip("cyclecli.model.simulate")
+pytest.importorskip("cyclecli.model.simulate")
 
 TRUTH = np.r_[[200.0, 345.0, 305.0, 20.0, 355.0, 150.0, 25.0, 245.0, 275.0],
               [330.0, 125.0, 115.0, 230.0, 140.0, 280.0, 250.0, 95.0, 75.0],

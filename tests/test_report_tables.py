@@ -212,7 +212,7 @@ def test_paper_comparison_sets_the_paper_beside_our_percentage_form(tmp_path):
     paper = read_paper_table2()
     rows = dict(paper_comparison_rows(table, paper))
     for row in TABLE2_ROWS:
-        (c6, p6, o6), (c7, p7, o7), (c9, p9, o9) = rows[row]
+        (c6, p6, _), (c7, p7, o7), (c9, p9, _) = rows[row]
         assert (c6, c7, c9) == ("J6", "J7", "J9")
         assert p6 == paper.value(row, "J6") and p7 == paper.value(row, "J7") and math.isnan(p9)
         assert o7 == table.value(row, "J7", "pct_of_range")

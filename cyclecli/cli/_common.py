@@ -88,19 +88,19 @@ def configure_logging(*, verbose: int | None = None, quiet: bool | None = None, 
 
 # The options of a subcommand only add to the group's settings (reset at every invocation of the group), so
 # their default values (no -v, no -q) change nothing: a pipeline stage invoking a command keeps the run's settings.
-def _on_verbose(ctx, param, value):
+def _on_verbose(_ctx, _param, value):
     if value:
         configure_logging(verbose=value)
     return value
 
 
-def _on_quiet(ctx, param, value):
+def _on_quiet(_ctx, _param, value):
     if value:
         configure_logging(quiet=True)
     return value
 
 
-def _on_log_file(ctx, param, value):
+def _on_log_file(_ctx, _param, value):
     if value is not None:
         configure_logging(log_file=value)
     return value

@@ -63,8 +63,6 @@ POINT_COLUMNS = {"hip": "hip_joint_centre", "knee": "lateral_epicondyle", "ankle
                  "pedal": "pedal_spindle"}
 """Inverse-dynamics point -> processed point prefix (hip joint centre, knee, ankle, pedal spindle)."""
 
-REQUIRED_SUBJECT_KEYS = ("subject_id", "mass_kg", "height_m", "crank_length_m")
-
 _DEG = float(np.rad2deg(1.0))
 
 

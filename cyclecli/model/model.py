@@ -261,12 +261,6 @@ class BicycleRiderModel:
         """Crank arm length."""
         return self.tables.bicycle.crank_length_m
 
-    @property
-    def joint_damping_Nms(self) -> np.ndarray:
-        """Viscous damping of hip, knee, ankle (N m s/rad)."""
-        f = self.tables.friction
-        return np.array([f.hip_damping_Nms_per_rad, f.knee_damping_Nms_per_rad, f.ankle_damping_Nms_per_rad])
-
     def with_bike_fit(self, *, hip_x_m: float | None = None, hip_y_m: float | None = None,
                       crank_length_m: float | None = None) -> "BicycleRiderModel":
         """A copy riding another bicycle fit: hip joint centre relative to the crank centre and crank length.

@@ -134,7 +134,7 @@ def tree_hash(paths: Sequence[Path], /) -> tuple[str, dict]:
 
 def input_hash(stage: Stage, /) -> str:
     """Input hash of a stage: key, parameters, cyclecli version and input content (see module docstring)."""
-    content, listing = tree_hash(stage.inputs)
+    _, listing = tree_hash(stage.inputs)
     record = {"key": stage.key, "parameters": stage.parameters, "cyclecli_version": __version__,
               "inputs": listing}
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()

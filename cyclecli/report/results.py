@@ -11,7 +11,6 @@ import csv
 import dataclasses
 import json
 import logging
-import math
 import re
 from pathlib import Path
 
@@ -220,10 +219,3 @@ def muscle_table(result: CriterionResult, /) -> pd.DataFrame:
     return df
 
 
-def finite_or_nan(x) -> float:
-    """``float(x)``, with missing values as NaN."""
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return math.nan
-    return v

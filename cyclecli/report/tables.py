@@ -138,31 +138,6 @@ def read_paper_table2(path=None, /) -> PaperTable2:
                        labels={r: str(df.loc[r, "label"]) for r in TABLE2_ROWS})
 
 
-def rms_tracking_errors(result: CriterionResult, /) -> dict:
-    """RMS error of each tracked quantity, in its on-disk unit.
-
-    Parameters
-    ----------
-    result : CriterionResult
-
-    Returns
-    -------
-    dict
-        Quantity (:data:`~cyclecli.conventions.TRACKED_QUANTITIES`) -> RMS.
-
-    Notes
-    -----
-    ``RMS_q = sqrt( (1/n) sum_i (s_q(theta_i) - m_q(theta_i))^2 )`` over the n crank-angle samples of the
-    result's grid, with s the simulated and m the subjects' mean curve (Neptune & Hull 1998, Table 2).
-    """
-    out = {}
-    for q in TRACKED_QUANTITIES:
-        d = result.tracking[q]
-        resid = d["simulated"].to_numpy(dtype=float) - d["target_mean"].to_numpy(dtype=float)
-        out[q] = float(np.sqrt(np.mean(resid**2)))
-    return out
-
-
 def emg_timing_residuals(result: CriterionResult, targets: Targets, /, *,
                          sd_fallback_deg: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Circular onset/offset differences (deg) of the result's blocks from the EMG targets, and their SDs.
@@ -190,29 +165,6 @@ def emg_timing_residuals(result: CriterionResult, targets: Targets, /, *,
             sd = float(row.get(f"{key}_sd_deg", math.nan))
             sds.append(sd if math.isfinite(sd) and sd > 0 else sd_fallback_deg)
     return np.asarray(diffs, dtype=float), np.asarray(sds, dtype=float)
-
-
-def emg_timing_rms(result: CriterionResult, targets: Targets, /) -> float:
-    """RMS circular difference (deg) between simulated excitation onsets/offsets and the EMG targets.
-
-    Parameters
-    ----------
-    result : CriterionResult
-    targets : Targets
-        Needs ``emg``; NaN when the targets folder has no EMG table.
-
-    Returns
-    -------
-    float
-        Degrees.
-
-    Notes
-    -----
-    ``RMS = sqrt( (1/(2 N)) sum_g [ d(on_g, on*_g)^2 + d(off_g, off*_g)^2 ] )`` over the N model groups with
-    EMG (:func:`emg_timing_residuals`), with d the signed circular difference in [-180, 180) deg.
-    """
-    d, _ = emg_timing_residuals(result, targets)
-    return float(np.sqrt(np.mean(np.square(d)))) if d.size else math.nan
 
 
 def result_rms_forms(result: CriterionResult, targets: Targets, /) -> dict:
