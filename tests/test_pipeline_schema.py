@@ -119,7 +119,9 @@ def test_stage_config_is_the_command_s_options(name):
 
     cls = stage_config_type(name)
     command = importlib.import_module(COMMANDS[STAGE_COMMANDS[name]][0]).command
-    options = {p.name: p for p in command.params if isinstance(p, click.Option)}
+    # the logging options (-v, -q, --log-file; expose_value False) are added to every command when the group
+    # loads it, and are not stage settings
+    options = {p.name: p for p in command.params if isinstance(p, click.Option) and p.expose_value}
     inputs = {"out", "out_dir"} | ({"targets"} if name == "optimize" else set())
     fields = {f.name: f for f in dataclasses.fields(cls)}
     assert set(fields) == set(options) - inputs
