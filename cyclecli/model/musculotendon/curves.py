@@ -79,6 +79,7 @@ import math
 import numpy as np
 
 from cyclecli.model.musculotendon.parameters import (
+    C_AFL_LUT,
     C_AFL_N,
     C_AFL_OFF,
     C_DAMPING,
@@ -97,11 +98,13 @@ from cyclecli.model.musculotendon.parameters import (
     C_T_F_TOE,
     C_T_K_LIN,
     C_T_K_TOE,
+    C_T_LUT,
     C_T_N,
     C_T_OFF,
     C_T_TOE_DENOM_INV,
     C_VMAX,
     N_CURVE,
+    spline_interval_lookup_table,
 )
 from cyclecli.model.splines import simm_spline_table
 
@@ -394,7 +397,7 @@ class HillCurves:
         p[C_PE_SHIFT] = 1.0
         p[C_PE_FLOOR] = 1.0
         p[C_KIND] = 0.0
-        p[C_AFL_OFF] = p[C_AFL_N] = p[C_T_OFF] = p[C_T_N] = 0.0
+        p[C_AFL_OFF] = p[C_AFL_N] = p[C_T_OFF] = p[C_T_N] = p[C_AFL_LUT] = p[C_T_LUT] = 0.0
         if self.curve_set is CurveSet.THELEN2003:
             return p
         p[C_KIND] = 1.0
@@ -408,7 +411,17 @@ class HillCurves:
         p[C_AFL_N] = afl.shape[1]
         p[C_T_OFF] = N_CURVE + afl.size
         p[C_T_N] = ten.shape[1]
-        return np.concatenate([p, afl.ravel(), ten.ravel()])
+        # the O(1) interval lookups of the SIMD muscle loop (same interval as spline_packed's select loop)
+        # (slot 0 and no block when the knots are too irregular for a small table: the loop then selects)
+        blocks = [p, afl.ravel(), ten.ravel()]
+        end = N_CURVE + afl.size + ten.size
+        for slot, table in ((C_AFL_LUT, afl), (C_T_LUT, ten)):
+            lut = spline_interval_lookup_table(table[0])
+            if lut is not None:
+                p[slot] = end
+                end += lut.size
+                blocks.append(lut)
+        return np.concatenate(blocks)
 
     def active_fl_table(self) -> np.ndarray:
         """Packed SimmSpline (5, n) of the active force-length curve (SIMM curves only)."""

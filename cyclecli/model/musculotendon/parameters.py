@@ -17,8 +17,9 @@ __all__ = [
     "MP_PEAK_FORCE", "MP_OPTIMAL_FIBER_LENGTH", "MP_TENDON_SLACK_LENGTH", "MP_THICKNESS", "N_MUSCLE_PARAMS",
     "C_VMAX", "C_FL_INV_WIDTH", "C_PE_RATE", "C_PE_INV_DENOM", "C_FV_A", "C_FV_ECC_MAX", "C_FV_ECC_D", "C_DAMPING",
     "C_T_EPS_TOE", "C_T_F_TOE", "C_T_K_TOE", "C_T_K_LIN", "C_T_TOE_DENOM_INV", "C_INV_SIN_MAX", "C_MIN_LEN", "C_KIND",
-    "C_PE_SHIFT", "C_PE_FLOOR", "C_AFL_OFF", "C_AFL_N", "C_T_OFF", "C_T_N", "N_CURVE",
-    "pack_muscle_parameters", "muscle_table_from_set",
+    "C_PE_SHIFT", "C_PE_FLOOR", "C_AFL_OFF", "C_AFL_N", "C_T_OFF", "C_T_N", "C_AFL_LUT", "C_T_LUT", "N_CURVE",
+    "LUT_LO", "LUT_INV_WIDTH", "LUT_TOP", "LUT_OUTLIERS", "LUT_N_OUTLIERS", "LUT_BUCKETS", "LUT_MAX_BUCKETS",
+    "pack_muscle_parameters", "muscle_table_from_set", "spline_interval_lookup_table",
 ]
 
 # --- packed per-muscle table: one row per muscle -------------------------------------------------------------
@@ -55,8 +56,24 @@ C_AFL_OFF = 18  # offset of the packed active force-length spline (rows x, y, b,
 C_AFL_N = 19
 C_T_OFF = 20  # offset of the packed tendon force-strain spline
 C_T_N = 21
-N_CURVE = 22
-"""Number of fixed slots of :meth:`HillCurves.as_array`; the spline tables follow them."""
+C_AFL_LUT = 22  # offset of the interval lookup of the active force-length spline (LUT_* layout; 0: none, the
+#               SIMD loop then finds the intervals with the select loop of spline_packed)
+C_T_LUT = 23  # offset of the interval lookup of the tendon spline
+N_CURVE = 24
+"""Number of fixed slots of :meth:`HillCurves.as_array`; the spline tables, then their lookups, follow them."""
+
+# --- interval lookup of a packed SimmSpline (spline_interval_lookup_table): offsets inside its block ---------
+LUT_LO = 0  # left edge of bucket 0 (the first knot the buckets cover)
+LUT_INV_WIDTH = 1  # 1 / bucket width
+LUT_TOP = 2  # index of the last bucket (float); bucket indices are clamped to [0, top]
+LUT_N_OUTLIERS = 4
+"""Interior knots outside the buckets, compared one by one (unused slots NaN: ``t >= NaN`` is false)."""
+LUT_OUTLIERS = 3  # LUT_N_OUTLIERS slots
+LUT_BUCKETS = LUT_OUTLIERS + LUT_N_OUTLIERS
+"""Offset of the bucket pairs: bucket b at ``LUT_BUCKETS + 2 b`` (interior knots before it, as a float) and
+``LUT_BUCKETS + 2 b + 1`` (the one knot inside it, or NaN)."""
+LUT_MAX_BUCKETS = 512
+"""Largest bucket table :func:`spline_interval_lookup_table` builds (1024 floats, 8 KiB)."""
 
 
 def pack_muscle_parameters(*, peak_isometric_force_N, optimal_fiber_length_m, tendon_slack_length_m,
@@ -118,3 +135,86 @@ def muscle_table_from_set(muscle_set, /, *, legs: int = 2) -> np.ndarray:
                                  tendon_slack_length_m=muscle_set.tendon_slack_length_m,
                                  pennation_at_optimal_rad=muscle_set.pennation_at_optimal_rad)
     return np.tile(one, (int(legs), 1))
+
+
+def _bucket_index(t, lo, inv_width, top):
+    """Bucket of ``t``: the arithmetic of the compiled lookup (``simd.spline_interval``), in numpy float64."""
+    u = (np.asarray(t, dtype=float) - lo) * inv_width
+    u = np.where(u > 0.0, u, 0.0)
+    u = np.where(u < top, u, top)
+    return u.astype(np.int64)
+
+
+def spline_interval_lookup_table(x, /) -> np.ndarray | None:
+    """O(1) interval lookup of a packed SimmSpline with knots ``x``: the block the SIMD muscle loop reads.
+
+    The evaluator :func:`cyclecli.model.musculotendon.kernels.spline_packed` takes interval
+    ``j(t) = #{k in 1..n-2 : x_k <= t}`` (a select over every interior knot). Here a run of interior knots is
+    covered by uniform buckets of width at most their smallest spacing, so that each bucket holds at most one
+    of them; bucket b stores how many run knots lie below it and that one knot (or NaN). Interior knots outside
+    the run (at most :data:`LUT_N_OUTLIERS`, e.g. the SIMM tendon's 9.2, 9.201, 9.202 far from its dense knots
+    near 0) are compared one by one. Then, with ``b(t) = int(clamp((t - lo) / width, 0, top))``,
+
+    ``j(t) = below[b(t)] + (t >= knot[b(t)]) + sum_m (t >= outlier_m)``
+
+    exactly, for every t (NaN and infinities included): ``b`` is monotone in t, so a run knot in a lower bucket
+    is below t and one in a higher bucket above it. The run is the one with the fewest buckets (which is
+    exact because each bucket's knot is found by the same float arithmetic as the compiled loop; tested on
+    both sides of every knot, tests/test_model_spline_lookup.py).
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Strictly increasing knots, n >= 3 (the x row of the packed spline).
+
+    Returns
+    -------
+    ndarray or None
+        The block, layout ``LUT_*``: ``LUT_BUCKETS + 2 (top + 1)`` floats; None if no run of the interior knots
+        leaves at most :data:`LUT_N_OUTLIERS` outside and fits in :data:`LUT_MAX_BUCKETS` buckets (spacings
+        varying by more than ~500x throughout): the SIMD loop then keeps the select loop (same results, slower).
+
+    Raises
+    ------
+    ValueError
+        If the knots are not strictly increasing or fewer than 3.
+    """
+    x = np.asarray(x, dtype=float)
+    interior = x[1:-1]
+    m = interior.size
+    if m < 1 or not np.all(np.diff(x) > 0.0):
+        raise ValueError("spline knots must be strictly increasing, at least 3")
+    best = None
+    for a in range(m):
+        for c in range(a, m):
+            if m - (c - a + 1) > LUT_N_OUTLIERS:
+                continue
+            run = interior[a:c + 1]
+            lo = float(run[0])
+            inv_width = 1.0 / float(np.min(np.diff(run))) if run.size > 1 else 1.0
+            for _ in range(8):  # shrink the width until rounding puts no two knots in one bucket
+                top = float(int((run[-1] - lo) * inv_width))
+                if top + 1 > LUT_MAX_BUCKETS:
+                    break
+                b = _bucket_index(run, lo, inv_width, top)
+                if np.all(np.diff(b) > 0):
+                    if best is None or top < best[2]:
+                        best = (a, c, top, lo, inv_width, b)
+                    break
+                inv_width *= 1.0 + 2.0 ** -20
+    if best is None:
+        return None
+    a, c, top, lo, inv_width, b = best
+    nb = int(top) + 1
+    out = np.empty(LUT_BUCKETS + 2 * nb)
+    out[LUT_LO] = lo
+    out[LUT_INV_WIDTH] = inv_width
+    out[LUT_TOP] = top
+    outliers = np.concatenate([interior[:a], interior[c + 1:]])
+    out[LUT_OUTLIERS:LUT_OUTLIERS + LUT_N_OUTLIERS] = np.nan
+    out[LUT_OUTLIERS:LUT_OUTLIERS + outliers.size] = outliers
+    pairs = out[LUT_BUCKETS:].reshape(nb, 2)
+    pairs[:, 0] = np.searchsorted(b, np.arange(nb), side="left")  # run knots in lower buckets
+    pairs[:, 1] = np.nan
+    pairs[b, 1] = interior[a:c + 1]
+    return out
