@@ -109,12 +109,12 @@ CHUNK = 64
 
 
 @intrinsic
-def _stack_doubles(typingctx, size):
+def _stack_doubles(_typingctx, size):
     """Pointer to ``size`` (a literal int) float64 on the stack frame of the calling function (entry block)."""
     if not isinstance(size, types.IntegerLiteral):
         return None
 
-    def codegen(context, builder, signature, args):
+    def codegen(_context, builder, _signature, _args):
         return cgutils.alloca_once(builder, ir.DoubleType(), size=size.literal_value)
 
     return types.CPointer(types.float64)(size), codegen
