@@ -412,7 +412,8 @@ class HillCurves:
         p[C_T_OFF] = N_CURVE + afl.size
         p[C_T_N] = ten.shape[1]
         # the O(1) interval lookups of the SIMD muscle loop (same interval as spline_packed's select loop)
-        # (slot 0 and no block when the knots are too irregular for a small table: the loop then selects)
+        # (slot 0 and no block when the knots are too irregular for a small table: the SIMD entry point then
+        # hands the muscles to the scalar kernel)
         blocks = [p, afl.ravel(), ten.ravel()]
         end = N_CURVE + afl.size + ten.size
         for slot, table in ((C_AFL_LUT, afl), (C_T_LUT, ten)):

@@ -57,7 +57,7 @@ C_AFL_N = 19
 C_T_OFF = 20  # offset of the packed tendon force-strain spline
 C_T_N = 21
 C_AFL_LUT = 22  # offset of the interval lookup of the active force-length spline (LUT_* layout; 0: none, the
-#               SIMD loop then finds the intervals with the select loop of spline_packed)
+#               SIMD entry point then uses the scalar kernel)
 C_T_LUT = 23  # offset of the interval lookup of the tendon spline
 N_CURVE = 24
 """Number of fixed slots of :meth:`HillCurves.as_array`; the spline tables, then their lookups, follow them."""
@@ -158,9 +158,9 @@ def spline_interval_lookup_table(x, /) -> np.ndarray | None:
     ``j(t) = below[b(t)] + (t >= knot[b(t)]) + sum_m (t >= outlier_m)``
 
     exactly, for every t (NaN and infinities included): ``b`` is monotone in t, so a run knot in a lower bucket
-    is below t and one in a higher bucket above it. The run is the one with the fewest buckets (which is
-    exact because each bucket's knot is found by the same float arithmetic as the compiled loop; tested on
-    both sides of every knot, tests/test_model_spline_lookup.py).
+    is below t and one in a higher bucket above it. This needs the bucket of each knot found here to be the one
+    the compiled loop finds: both use the same float64 operations (tested on both sides of every knot and
+    bucket edge, tests/test_model_spline_lookup.py). Of the runs that qualify, the one with the fewest buckets.
 
     Parameters
     ----------
@@ -172,7 +172,8 @@ def spline_interval_lookup_table(x, /) -> np.ndarray | None:
     ndarray or None
         The block, layout ``LUT_*``: ``LUT_BUCKETS + 2 (top + 1)`` floats; None if no run of the interior knots
         leaves at most :data:`LUT_N_OUTLIERS` outside and fits in :data:`LUT_MAX_BUCKETS` buckets (spacings
-        varying by more than ~500x throughout): the SIMD loop then keeps the select loop (same results, slower).
+        varying by more than ~500x throughout): the SIMD entry point then hands the muscles to the scalar kernel
+        (equal to 1e-12, slower).
 
     Raises
     ------

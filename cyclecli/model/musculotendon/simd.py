@@ -3,7 +3,12 @@
 :func:`tendon_forces_and_fiber_velocities_simd` evaluates the equations of
 :mod:`cyclecli.model.musculotendon.curves` (NH98 eq. 1 with the Schutte damping) for ``n`` muscles in one loop
 without data-dependent branches (every branch computed and the valid one selected) and with the polynomial
-:func:`exp_poly` instead of a libm call, so that LLVM runs four muscles per AVX2 instruction.
+:func:`exp_poly` instead of a libm call, so that LLVM runs four muscles per AVX2 instruction. The SIMM splines
+find their interval in O(1) (:func:`spline_interval`, the bucket tables of
+:func:`cyclecli.model.musculotendon.parameters.spline_interval_lookup_table`: the interval of
+:func:`~cyclecli.model.musculotendon.kernels.spline_packed`'s select loop, the same value bit for bit, tested in
+tests/test_model_spline_lookup.py), and the results pass through two stack buffers, so that their loop vectorises
+too (issue 13; docs/muscle-model.md).
 :func:`tendon_forces_and_fiber_velocities_into` is what the right-hand side calls: this loop when the damping is
 positive, the scalar kernel of :mod:`cyclecli.model.musculotendon.kernels` otherwise (the undamped limits).
 Checked against the numpy reference and the scalar kernels (tests/test_model_musculotendon_reference.py).
@@ -146,7 +151,8 @@ def spline_interval(p, lut, header, t):
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def spline_value_lookup(p, off, n, lut, header, t):
-    """Value of the SimmSpline packed at ``p[off:]`` at ``t``: :func:`spline_packed`'s value, bit for bit, with
+    """Value of the SimmSpline packed at ``p[off:]`` at ``t``: the value of
+    :func:`~cyclecli.model.musculotendon.kernels.spline_packed`, bit for bit, with
     the interval from :func:`spline_interval` (the same arithmetic and order after the interval is known).
     """
     j = spline_interval(p, lut, header, t)
@@ -177,7 +183,8 @@ def _loop_constants(p):
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _muscle_branch_free(lmt, lm, act, f0, lo, lts, h, k, simm, p, splines):
     """One muscle without branches: (tendon force N, fibre velocity m/s); ``k`` = :func:`_loop_constants`,
-    ``splines`` = (offset, knots, lookup, header) of the tendon then the active force-length spline.
+    ``splines`` = (offset, number of knots, lookup offset, :func:`lookup_header`) of the tendon spline, then the
+    same of the active force-length spline.
     """
     (beta, A, d, fe, et, k_toe_et, f_toe, k_lin, toe_den, inv_w, pe_rate, pe_den, inv_sin, min_len, vmax,
      pe_shift, pe_floor, half_inv_beta) = k
