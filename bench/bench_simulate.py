@@ -21,8 +21,12 @@ import numba
 import numpy as np
 
 from cyclecli.io.excitations import read_excitations
+from cyclecli.model import integrate as I
 from cyclecli.model import simulate as S
+from cyclecli.model.batch import simulate_batch
+from cyclecli.model.layout import NREC_CORE
 from cyclecli.model.model import load_model
+from cyclecli.model.rhs import exc_array
 
 EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "cyclecli", "model", "data", "example_excitations.toml")
 
@@ -36,18 +40,18 @@ def main():
     pattern = read_excitations(EXAMPLE)
     cm = S.compile_model(model)
     y0 = S.initial_state(model, pattern, compiled=cm)
-    exc = S._exc_array(pattern)
-    edges = S._edges(pattern, cm)
+    exc = exc_array(pattern)
+    edges = I.excitation_edges(pattern, cm)
     theta_end = y0[0] + 8 * math.pi
-    hist = np.empty((20000, S.NREC_CORE))
+    hist = np.empty((20000, NREC_CORE))
     h = model.tables.integrator.step_s
-    S._integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())  # compile
+    I.integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, cm.bundle())  # compile
     numba.set_num_threads(1)
     t_int, t_cpu, t_sim = [], [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         c0 = time.process_time()
-        n, status = S._integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, *cm.args())
+        n, status = I.integrate(y0, exc, edges, h, theta_end, 10.0, hist, False, -np.inf, cm.bundle())
         t_cpu.append(time.process_time() - c0)
         t_int.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
@@ -61,9 +65,9 @@ def main():
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     X = np.tile(pattern.to_vector(), (args.batch, 1))
     X[:, 18:] *= np.linspace(0.9, 1.0, args.batch)[:, None]
-    S.simulate_batch(model, X[:2], compiled=cm)
+    simulate_batch(model, X[:2], compiled=cm)
     t0 = time.perf_counter()
-    res = S.simulate_batch(model, X, compiled=cm)
+    res = simulate_batch(model, X, compiled=cm)
     dt = time.perf_counter() - t0
     print(f"simulate_batch, {args.batch} candidates, {numba.get_num_threads()} threads: {dt:.2f} s, "
           f"{args.batch / dt:.1f} simulations/s, {int(res.ok.sum())} ok")

@@ -26,9 +26,12 @@ import numba
 import numpy as np
 
 from cyclecli.io.excitations import read_excitations
+from cyclecli.model import integrate as I
 from cyclecli.model import simulate as S
 from cyclecli.model.excitation import ExcitationPattern
+from cyclecli.model.layout import NREC_CORE
 from cyclecli.model.model import load_model
+from cyclecli.model.rhs import exc_array
 from cyclecli.model.tabulation import Geometry
 
 EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "cyclecli", "model", "data", "example_excitations.toml")
@@ -99,10 +102,10 @@ def main():
                 print(f"  {spec:16s} {name:8s} worst {100 * errs[-1].max():.3f} % "
                       f"({S.TRACKED_KEYS[int(np.argmax(errs[-1]))]})")
         y0 = S.initial_state(model, pats[1][1], compiled=cm)
-        hist = np.empty((20000, S.NREC_CORE))
-        args_i = (y0, S._exc_array(pats[1][1]), S._edges(pats[1][1], cm), step,
-                  y0[0] + 8 * math.pi, 10.0, hist, False, -np.inf, *cm.args())
-        integrate = S._fixed_step(method)
+        hist = np.empty((20000, NREC_CORE))
+        args_i = (y0, exc_array(pats[1][1]), I.excitation_edges(pats[1][1], cm), step,
+                  y0[0] + 8 * math.pi, 10.0, hist, False, -np.inf, cm.bundle())
+        integrate = I.fixed_step(method)
         integrate(*args_i)
         for _ in range(9):
             c0 = time.process_time()

@@ -22,8 +22,9 @@ import numpy as np
 
 from cyclecli.io.excitations import read_excitations
 from cyclecli.model import simulate as S
+from cyclecli.model.layout import SC_SCALE
 from cyclecli.model.model import load_model
-from cyclecli.model.tabulation import FIELDS, NV, Geometry, TableGrid, _node_values, interpolate_leg
+from cyclecli.model.tabulation import FIELDS, NV, Geometry, TableGrid, interpolate_leg, node_values
 
 EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "cyclecli", "model", "data", "example_excitations.toml")
 
@@ -34,10 +35,9 @@ def interpolation_errors(cm, *, points, seed, phi_range_deg=(-55.0, 9.9)):
     theta = rng.uniform(0.0, 2 * math.pi, points)
     phi = np.radians(rng.uniform(*phi_range_deg, points))
     exact = np.empty((points, 1, NV))
-    a = cm.args()
     for k in range(points):
-        _node_values(theta[k:k + 1], phi[k:k + 1], a[0], a[1], a[2], a[3], a[4], a[5], a[7], a[8], float(a[6][13]),
-                     exact[k:k + 1])
+        node_values(theta[k:k + 1], phi[k:k + 1], cm.geo, cm.tx_table, cm.ty_table, cm.com_local, cm.mass,
+                    cm.inertia, cm.horner_codes, cm.coefficients, float(cm.sc[SC_SCALE]), exact[k:k + 1])
     exact = exact[:, 0]
     interp = np.empty((2, NV))
     approx = np.empty((points, NV))

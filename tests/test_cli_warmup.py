@@ -6,6 +6,7 @@ from click.testing import CliRunner
 
 from cyclecli.cli.main import cli
 from cyclecli.model import simulate as S
+from cyclecli.model.integrate import integrate_steps
 
 
 def test_warmup_compiles_the_hot_path_into_the_cache():
@@ -13,7 +14,7 @@ def test_warmup_compiles_the_hot_path_into_the_cache():
     assert res.exit_code == 0, res.output
     assert "model ready in" in res.output
     assert S.hot_path_cached() is True
-    assert S._integrate_steps.signatures  # compiled or loaded in this process
+    assert integrate_steps.signatures  # compiled or loaded in this process
 
 
 def test_warmup_is_listed_in_the_help():

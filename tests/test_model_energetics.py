@@ -91,7 +91,7 @@ def test_steady_state_flag_follows_the_delta_ke_fraction(model, sim, records):
 @pytest.fixture(scope="module")
 def batch_pair(model, sim):
     """The example pattern and a coasting one (magnitudes x 0.8), by simulate_batch and by the full simulate."""
-    from cyclecli.model.simulate import simulate_batch
+    from cyclecli.model.batch import simulate_batch
 
     x = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml").to_vector()
     coast = x.copy()

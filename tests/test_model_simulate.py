@@ -12,9 +12,12 @@ from scipy.integrate import solve_ivp
 from cyclecli.model import dynamics as D
 from cyclecli.model import experimental as E
 from cyclecli.model import kinematics as K
+from cyclecli.model import layout as LY
 from cyclecli.model import simulate as S
+from cyclecli.model.batch import simulate_batch
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.model import CrankLoadMode, FrictionTable, KneeModel, KneeTable, load_model
+from cyclecli.model.rhs import RightHandSide
 from cyclecli.model.tabulation import Geometry
 
 GROUPS = {"PSOAS": (200, 340, 0.3), "GMAX": (340, 130, 0.5), "VAS": (300, 110, 0.5), "HAMS": (10, 240, 0.3),
@@ -77,23 +80,13 @@ def test_energy_is_conserved_without_muscles_damping_and_load(model, geometry, b
                                                       bearing_damping_Nms_per_rad=0.0, equivalent_inertia_kgm2=0.0))
     cm = S.compile_model(m0, muscles_on=False, geometry=geometry)
     k, zr = 30.0, np.radians([75.0, 80.0, 5.0])
-    cm.sc[15:18] = k
-    cm.sc[18:21] = zr
-    cm.sc[S.SC["knee_ext_k"]] = 0.0  # the joint stops are not in the energy below
-    cm.sc[S.SC["ankle_k"]] = 0.0
+    cm.sc[LY.SC_K0:LY.SC_K0 + 3] = k
+    cm.sc[LY.SC_Z00:LY.SC_Z00 + 3] = zr
+    cm.sc[LY.SC_KNEE_EXT_K] = 0.0  # the joint stops are not in the energy below
+    cm.sc[LY.SC_ANKLE_K] = 0.0
     pat = ExcitationPattern.silent()
     y0 = S.initial_state(m0, pat, compiled=cm)
-    work = S._new_work()
-    for leg in range(2):
-        th = y0[0] + (0.0 if leg == 0 else math.pi)
-        work[0][leg, 0], work[0][leg, 1] = K.initial_guess(th, y0[2 if leg == 0 else 1], cm.geo, cm.tx_table,
-                                                           cm.ty_table)
-    exc = S._exc_array(pat)
-
-    def f(t, y):
-        dy = np.empty(S.N_STATE)
-        S._rhs(np.ascontiguousarray(y), dy, False, True, exc, S._NO_CLAMP, *cm.args(), *work)
-        return dy
+    f = RightHandSide(cm, pat, y0=y0)
 
     sol = solve_ivp(f, (0.0, 2.0), y0, method="DOP853", rtol=1e-10, atol=1e-10)
     assert sol.status == 0
@@ -187,7 +180,7 @@ def test_etdrk4_is_rk4_for_the_mechanics(model):
 
 def test_phi_functions_match_their_closed_forms():
     for z in (-700.0, -30.0, -2.0, -1.0000001, -0.9999999, -0.3, -1e-6, 0.0, 1e-6, 0.5, 0.9999999, 1.0000001, 3.0):
-        e, p1, p2, p3 = E._phi123(z)
+        e, p1, p2, p3 = E.phi_functions(z)
         assert e == pytest.approx(math.exp(z), rel=1e-14, abs=1e-300)
         if abs(z) > 0.1:
             assert p1 == pytest.approx(math.expm1(z) / z, rel=1e-13)
@@ -209,7 +202,7 @@ def test_last_revolution_independent_of_initial_state(model, pattern, reference)
 def test_batch_equals_simulate(model, pattern, reference):
     x = pattern.to_vector()
     silent = ExcitationPattern.silent().to_vector()
-    res = S.simulate_batch(model, np.stack([x, silent, x]))
+    res = simulate_batch(model, np.stack([x, silent, x]))
     assert res.tracked.shape == (3, 7, 100)
     assert res.ok[0] and res.ok[2]
     for i, key in enumerate(S.TRACKED_KEYS):

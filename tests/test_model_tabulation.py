@@ -9,8 +9,9 @@ import pytest
 
 from cyclecli.model import simulate as S
 from cyclecli.model.excitation import ExcitationPattern
+from cyclecli.model.layout import SC_SCALE
 from cyclecli.model.model import load_model
-from cyclecli.model.tabulation import FIELDS, NV, Geometry, _node_values, interpolate_leg
+from cyclecli.model.tabulation import FIELDS, NV, Geometry, interpolate_leg, node_values
 
 GROUPS = {"PSOAS": (200, 340, 0.3), "GMAX": (340, 130, 0.5), "VAS": (300, 110, 0.5), "HAMS": (10, 240, 0.3),
           "SOL": (350, 132, 0.4), "BFsh": (160, 300, 0.3), "GAS": (20, 260, 0.3), "RF": (240, 100, 0.3),
@@ -33,10 +34,9 @@ def cm(model):
 
 
 def _exact(cm, theta, phi):
-    a = cm.args()
     out = np.empty((1, 1, NV))
-    _node_values(np.array([theta]), np.array([phi]), a[0], a[1], a[2], a[3], a[4], a[5], a[7], a[8], float(a[6][13]),
-                 out)
+    node_values(np.array([theta]), np.array([phi]), cm.geo, cm.tx_table, cm.ty_table, cm.com_local, cm.mass,
+                cm.inertia, cm.horner_codes, cm.coefficients, float(cm.sc[SC_SCALE]), out)
     return out[0, 0]
 
 

@@ -11,6 +11,7 @@ from scipy.integrate import quad
 
 from cyclecli.model import simulate as S
 from cyclecli.model import work as W
+from cyclecli.model.batch import simulate_batch
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.model import load_model
 from cyclecli.model.musculotendon.curves import HillCurves, pennation_cosine
@@ -80,8 +81,8 @@ def test_simulate_batch_and_report_give_the_same_muscle_work(model):
     x = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml").to_vector()
     sim = S.simulate(model, ExcitationPattern.from_vector(x), integrator="rk4")
     last = sim.last_revolution
-    plain = S.simulate_batch(model, x[None, :], integrator="rk4")
-    batch = S.simulate_batch(model, x[None, :], integrator="rk4", muscle_work=True)
+    plain = simulate_batch(model, x[None, :], integrator="rk4")
+    batch = simulate_batch(model, x[None, :], integrator="rk4", muscle_work=True)
     # the new output leaves the existing ones bit-identical
     np.testing.assert_array_equal(plain.tracked, batch.tracked)
     np.testing.assert_array_equal(plain.mean_cadence_rpm, batch.mean_cadence_rpm)

@@ -13,10 +13,10 @@ _EXPORTS = {
     "BicycleRiderModel": "cyclecli.model.model",
     "ExcitationPattern": "cyclecli.model.excitation",
     "simulate": "cyclecli.model.simulate",
-    "simulate_batch": "cyclecli.model.simulate",
+    "simulate_batch": "cyclecli.model.batch",
     "SimulationResult": "cyclecli.model.simulate",
-    "BatchResult": "cyclecli.model.simulate",
-    "StateLayout": "cyclecli.model.simulate",
+    "BatchResult": "cyclecli.model.batch",
+    "StateLayout": "cyclecli.model.layout",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,7 +1,7 @@
 r"""Experimental fixed-step integrators of the forward simulation: ROS2 and ETDRK4 (compiled only when selected).
 
 Neither is the default nor recommended (accuracy table in ``docs/model.md``); they live here so that the default
-RK4 path (:func:`cyclecli.model.simulate._integrate`) does not compile them: numba compiles a function and
+RK4 path (:func:`cyclecli.model.integrate.integrate`) does not compile them: numba compiles a function and
 everything it calls on first use, and this module is imported only when ``--integrator ros2`` or ``etdrk4`` is
 selected.
 
@@ -29,36 +29,50 @@ import numba
 import numpy as np
 
 from cyclecli.model.activation import activation_decay_rate
-from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
-from cyclecli.model.musculotendon.simd import INV_FACTORIAL as _INV_FACTORIAL
-from cyclecli.model.simulate import (
+from cyclecli.model.integrate import STATUS_OK, STATUS_STALLED, block_window, edge_step, state_status
+from cyclecli.model.layout import (
+    ACT0,
+    FIBER0,
+    MUS_DVDL,
+    MUS_U,
     N_MUS,
-    STATUS_OK,
-    STATUS_STALLED,
-    _block_window,
-    _edge_step,
-    _initial_guesses,
-    _kinematics_for_record,
-    _new_work,
-    _record,
-    _rhs,
-    _state_status,
+    Q_THETA,
+    QD0,
+    SC_TAU_ACT,
+    SC_TAU_DEACT,
+    VEC_QDD,
+)
+from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
+from cyclecli.model.musculotendon.simd import INV_FACTORIAL
+from cyclecli.model.record import kinematics_for_record, record_row
+from cyclecli.model.rhs import (
+    M_CP,
+    M_GEO,
+    M_MP,
+    M_SC,
+    M_TXT,
+    M_TYT,
+    W_MUS,
+    W_VEC,
+    W_Z,
+    initial_guesses,
+    new_work,
+    rhs_into,
 )
 
 METHOD_CODES = {"ros2": 0, "etdrk4": 2}
 """Codes of the experimental methods (the ``method`` argument of :func:`integrate`)."""
 
 
-def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt, com, mass, inertia,
-              sc, hcodes, coefs, mp, cp, gidx, tab, tgrid):
-    """:func:`cyclecli.model.simulate._integrate` with ``method`` 0 (ROS2) or 2 (ETDRK4) instead of RK4.
+def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, mdl):
+    """:func:`cyclecli.model.integrate.integrate` with ``method`` 0 (ROS2) or 2 (ETDRK4) instead of RK4.
 
     Returns
     -------
     (n_rows, status) : ints
     """
-    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = _new_work()
-    _initial_guesses(y0, geo, txt, tyt, z)
+    wk = new_work()
+    initial_guesses(y0, mdl[M_GEO], mdl[M_TXT], mdl[M_TYT], wk[W_Z])
     n = y0.shape[0]
     y = np.array(y0, dtype=np.float64)
     f0 = np.empty(n)
@@ -70,13 +84,12 @@ def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
     w = np.ones(n)
     etd = np.empty((8, n))
     clamp = np.empty(2)
-    return _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma,
-                            tau, tau_mus, mm, vec, tv, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
-                            geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid)
+    return _integrate_steps(y, (f0, f1, k1, k3, k4, ytmp, w, etd), clamp, wk, exc, edges, method, h, theta_end,
+                            t_max, hist, full, rec_from, mdl)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _phi123(z):
+def phi_functions(z):
     """``(exp(z), phi1(z), phi2(z), phi3(z))`` with ``phi_k(z) = sum_j z^j / (j + k)!`` (accurate for all z).
 
     ``|z| < 1``: Horner series of phi3 to 17 terms (truncation < 1e-17 relative), then the recurrence
@@ -84,9 +97,9 @@ def _phi123(z):
     most a few ulps for ``|z| >= 1``.
     """
     if abs(z) < 1.0:
-        p3 = _INV_FACTORIAL[19]
+        p3 = INV_FACTORIAL[19]
         for j in range(18, 2, -1):
-            p3 = p3 * z + _INV_FACTORIAL[j]
+            p3 = p3 * z + INV_FACTORIAL[j]
         p2 = z * p3 + 0.5
         p1 = z * p2 + 1.0
         return z * p1 + 1.0, p1, p2, p3
@@ -97,9 +110,7 @@ def _phi123(z):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc, hcodes,
-                 coefs, mp, cp, gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec,
-                 tv):
+def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, mdl, wk):
     """One exponential time-differencing RK4 step (Cox & Matthews 2002) with a diagonal linear part.
 
     ``y' = c * y + N(y)`` per state, with ``c`` frozen over the step: 0 for the six mechanical states (the step
@@ -115,10 +126,12 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
     Cox SM, Matthews PC (2002) Exponential time differencing for stiff systems. J Comput Phys 176:430-455.
     Kassam A-K, Trefethen LN (2005) Fourth-order time-stepping for stiff PDEs. SIAM J Sci Comput 26:1214-1233.
     """
+    sc = mdl[M_SC]
+    mus = wk[W_MUS]
     n = y.shape[0]
     h6 = hs / 6.0
     for i in range(n):
-        if i < 6:
+        if i < FIBER0:
             c = 0.0
             etd[1, i] = 1.0
             etd[2, i] = 1.0
@@ -127,14 +140,14 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
             etd[5, i] = h6
             etd[6, i] = h6
         else:
-            if i < 6 + N_MUS:
-                c = mus[5, i - 6]
+            if i < ACT0:
+                c = mus[MUS_DVDL, i - FIBER0]
             else:
-                m = i - 6 - N_MUS
-                c = -activation_decay_rate(mus[4, m], y[i], sc[10], sc[11])  # NH98 eq. 2, linear in a
+                m = i - ACT0
+                c = -activation_decay_rate(mus[MUS_U, m], y[i], sc[SC_TAU_ACT], sc[SC_TAU_DEACT])  # NH98 eq. 2
             zz = c * hs
-            e, p1, p2, p3 = _phi123(zz)
-            e2, q1, _, _ = _phi123(0.5 * zz)
+            e, p1, p2, p3 = phi_functions(zz)
+            e2, q1, _, _ = phi_functions(0.5 * zz)
             etd[1, i] = e
             etd[2, i] = e2
             etd[3, i] = 0.5 * hs * q1
@@ -144,18 +157,15 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
         etd[0, i] = c
         f0[i] -= c * y[i]  # N(y_n)
         etd[7, i] = etd[2, i] * y[i] + etd[3, i] * f0[i]  # y_a
-    _rhs(etd[7], f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    rhs_into(etd[7], f1, False, False, exc, clamp, mdl, wk)
     for i in range(n):
         f1[i] -= etd[0, i] * etd[7, i]  # N(y_a)
         yb[i] = etd[2, i] * y[i] + etd[3, i] * f1[i]
-    _rhs(yb, k3, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    rhs_into(yb, k3, False, False, exc, clamp, mdl, wk)
     for i in range(n):
         k3[i] -= etd[0, i] * yb[i]  # N(y_b)
         yc[i] = etd[2, i] * etd[7, i] + etd[3, i] * (2.0 * k3[i] - f0[i])
-    _rhs(yc, k4, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-         tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+    rhs_into(yc, k4, False, False, exc, clamp, mdl, wk)
     for i in range(n):
         k4[i] -= etd[0, i] * yc[i]  # N(y_c)
         y[i] = (etd[1, i] * y[i] + etd[4, i] * f0[i] + 2.0 * etd[5, i] * (f1[i] + k3[i])
@@ -163,10 +173,14 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, geo, txt, tyt, 
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
-                     tau_mus, mm, vec, tv, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, geo, txt, tyt,
-                     com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid):
-    """The step loop of :func:`integrate` (no allocation; same edge handling, checks and records as RK4's)."""
+def _integrate_steps(y, stages, clamp, wk, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, mdl):
+    """The step loop of :func:`integrate` (no allocation; same edge handling, checks and records as RK4's).
+
+    ``stages`` is the bundle ``(f0, f1, k1, k3, k4, ytmp, w, etd)`` of stage and work arrays.
+    """
+    f0, f1, k1, k3, k4, ytmp, w, etd = stages
+    sc = mdl[M_SC]
+    mus = wk[W_MUS]
     n = y.shape[0]
     gamma = 1.0 + 1.0 / math.sqrt(2.0)
     n_max = hist.shape[0]
@@ -175,43 +189,37 @@ def _integrate_steps(y, f0, f1, k1, k3, k4, ytmp, w, etd, clamp, z, zd, zdd_c, j
     status = STATUS_OK
     n_edges = edges.shape[0]
     while True:
-        _block_window(y[0], edges, clamp)
-        res = _rhs(y, f0, True, True, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                   tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
-        status = _state_status(res, y, z, vec)
+        block_window(y[Q_THETA], edges, clamp)
+        res = rhs_into(y, f0, True, True, exc, clamp, mdl, wk)
+        status = state_status(res, y, wk)
         if status != STATUS_OK:
             break
-        if y[0] >= rec_from or y[0] >= theta_end:
-            res = _kinematics_for_record(y, res, geo, txt, tyt, com, tgrid, sc, z, zd, zdd_c, jz, pos, jac, acc_c, tau,
-                                         tau_mus)
-            _record(hist[row], t, y, full, sc, mass, inertia, z, zd, zdd_c, jz, pos, jac, acc_c, mus, tau, tau_mus,
-                    vec, res)
+        if y[Q_THETA] >= rec_from or y[Q_THETA] >= theta_end:
+            res = kinematics_for_record(y, res, mdl, wk)
+            record_row(hist[row], t, y, full, mdl, wk, res)
             row += 1
-        if y[0] >= theta_end:
+        if y[Q_THETA] >= theta_end:
             break
         if t >= t_max or row >= n_max:
             status = STATUS_STALLED
             break
-        hs = _edge_step(h, y[0], y[3], vec[1, 0], clamp, n_edges)
+        hs = edge_step(h, y[Q_THETA], y[QD0], wk[W_VEC][VEC_QDD, 0], clamp, n_edges)
         if method == 0:
             # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -k (NH98 eq. 2)
-            for i in range(6, 6 + N_MUS):
-                w[i] = 1.0 / (1.0 - gamma * hs * mus[5, i - 6])
+            for i in range(FIBER0, FIBER0 + N_MUS):
+                w[i] = 1.0 / (1.0 - gamma * hs * mus[MUS_DVDL, i - FIBER0])
             for i in range(N_MUS):
-                k_a = activation_decay_rate(mus[4, i], y[6 + N_MUS + i], sc[10], sc[11])  # -d(da/dt)/da
-                w[6 + N_MUS + i] = 1.0 / (1.0 + gamma * hs * k_a)
+                k_a = activation_decay_rate(mus[MUS_U, i], y[ACT0 + i], sc[SC_TAU_ACT], sc[SC_TAU_DEACT])  # -da'/da
+                w[ACT0 + i] = 1.0 / (1.0 + gamma * hs * k_a)
             for i in range(n):
                 k1[i] = w[i] * f0[i]
                 ytmp[i] = y[i] + hs * k1[i]
-            _rhs(ytmp, f1, False, False, exc, clamp, geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx,
-                 tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv)
+            rhs_into(ytmp, f1, False, False, exc, clamp, mdl, wk)
             for i in range(n):
                 k2 = w[i] * (f1[i] - 2.0 * k1[i])
                 y[i] += hs * (1.5 * k1[i] + 0.5 * k2)
         else:
-            _etdrk4_step(y, f0, f1, k1, k3, k4, ytmp, etd, hs, clamp, exc, geo, txt, tyt, com, mass, inertia, sc,
-                         hcodes, coefs, mp, cp, gidx, tab, tgrid, z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau,
-                         tau_mus, mm, vec, tv)
-        project_onto_hard_stop(N_MUS, y, 6, mp, cp)
+            _etdrk4_step(y, f0, f1, k1, k3, k4, ytmp, etd, hs, clamp, exc, mdl, wk)
+        project_onto_hard_stop(N_MUS, y, FIBER0, mdl[M_MP], mdl[M_CP])
         t += hs
     return row, status

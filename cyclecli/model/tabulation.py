@@ -11,7 +11,8 @@ cubic splines through the nodes: periodic in ``theta``, not-a-knot in ``phi``). 
 cells, so RK4 keeps its order. Both legs share the table (identical geometry; the left leg at
 ``theta + pi``). Outside the ``phi`` range the right-hand side falls back to the exact routines.
 
-Tabulated quantities per node (:data:`FIELDS`, ``NV`` values), for the right leg's ``q_leg = (theta, phi)``:
+Tabulated quantities per node (:data:`FIELDS`, ``NV`` values; layout :mod:`cyclecli.model.layout` ``TV_*``), for
+the right leg's ``q_leg = (theta, phi)``:
 
 * ``z`` (3): hip flexion, knee flexion, ankle dorsiflexion (rad);
 * ``jz`` (6): ``dz_i/dtheta, dz_i/dphi`` for i = hip, knee, ankle;
@@ -38,6 +39,26 @@ import numpy as np
 
 from cyclecli.model.dynamics import legs_kinematics_q, mass_and_bias
 from cyclecli.model.kinematics import initial_guess
+from cyclecli.model.layout import (
+    N_MUS_LEG,
+    N_POINTS,
+    NV,
+    SC_SCALE,
+    TG_DPHI,
+    TG_DTHETA,
+    TG_N_PHI,
+    TG_N_THETA,
+    TG_PHI0,
+    TV_BV,
+    TV_FIELDS,
+    TV_G,
+    TV_JZ,
+    TV_LMT,
+    TV_M,
+    TV_R,
+    TV_Z,
+    VEC_BIAS,
+)
 from cyclecli.model.musclegeometry import mtu_length_and_moment_arms_into
 
 
@@ -48,11 +69,8 @@ class Geometry(enum.Enum):
     EXACT = "exact"
 
 
-N_MUS_LEG = 15
-FIELDS = {"z": (0, 3), "jz": (3, 9), "m": (9, 12), "bv": (12, 18), "g": (18, 20), "lmt": (20, 35), "r": (35, 80)}
-"""Slices ``(start, stop)`` of the tabulated values of one node."""
-NV = 80
-"""Values per node."""
+FIELDS = TV_FIELDS
+"""Slices ``(start, stop)`` of the tabulated values of one node (layout :mod:`cyclecli.model.layout`, ``TV_*``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,15 +138,15 @@ class LegTable:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs, scale, out):
+def node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs, scale, out):
     """Exact tabulated values at every node (NaN where the loop cannot be closed)."""
     z = np.zeros((2, 3))
     zd = np.zeros((2, 3))
     zdd_c = np.zeros((2, 3))
     jz = np.zeros((2, 3, 2))
-    pos = np.zeros((2, 7, 2))
-    jac = np.zeros((2, 7, 2, 3))
-    acc_c = np.zeros((2, 7, 2))
+    pos = np.zeros((2, N_POINTS, 2))
+    jac = np.zeros((2, N_POINTS, 2, 3))
+    acc_c = np.zeros((2, N_POINTS, 2))
     tau = np.zeros((2, 3))
     mm = np.zeros((3, 3))
     vec = np.zeros((3, 3))
@@ -158,13 +176,13 @@ def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs,
                     jz[1, k, 0] = 0.0
                     jz[1, k, 1] = 0.0
                     zdd_c[1, k] = 0.0
-                for p in range(7):
+                for p in range(N_POINTS):
                     for c in range(2):
                         acc_c[1, p, c] = 0.0
                         for k in range(3):
                             jac[1, p, c, k] = 0.0
                 # the same argument types as in the right-hand side: one compiled specialisation
-                bias = vec[0]
+                bias = vec[VEC_BIAS]
                 mass_and_bias(y[3:6], mass, inertia, zero, 1.0 if r == 0 else zero, tau, jz, zdd_c, jac, acc_c, pos,
                               mm, bias)
                 b[r, 0] = bias[0]
@@ -174,26 +192,26 @@ def _node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs,
                     out[i, j, v] = np.nan
                 continue
             for k in range(3):
-                out[i, j, k] = z[0, k]
-                out[i, j, 3 + 2 * k] = jz[0, k, 0]
-                out[i, j, 4 + 2 * k] = jz[0, k, 1]
-            out[i, j, 9] = mm[0, 0]
-            out[i, j, 10] = mm[0, 2]
-            out[i, j, 11] = mm[2, 2]
+                out[i, j, TV_Z + k] = z[0, k]
+                out[i, j, TV_JZ + 2 * k] = jz[0, k, 0]
+                out[i, j, TV_JZ + 1 + 2 * k] = jz[0, k, 1]
+            out[i, j, TV_M] = mm[0, 0]
+            out[i, j, TV_M + 1] = mm[0, 2]
+            out[i, j, TV_M + 2] = mm[2, 2]
             for c in range(2):
                 ctt = b[1, c]
                 cpp = b[2, c]
-                out[i, j, 12 + 3 * c] = ctt
-                out[i, j, 13 + 3 * c] = b[3, c] - ctt - cpp
-                out[i, j, 14 + 3 * c] = cpp
-                out[i, j, 18 + c] = b[0, c]
+                out[i, j, TV_BV + 3 * c] = ctt
+                out[i, j, TV_BV + 1 + 3 * c] = b[3, c] - ctt - cpp
+                out[i, j, TV_BV + 2 + 3 * c] = cpp
+                out[i, j, TV_G + c] = b[0, c]
             for leg in range(1):  # loop variables, not literals: the right-hand side's specialisation
                 mtu_length_and_moment_arms_into(hcodes, coefs, scale, z[leg, 0], z[leg, 1], z[leg, 2], lmt, 0,
                                                 leg * N_MUS_LEG, ma, leg)
             for m in range(N_MUS_LEG):
-                out[i, j, 20 + m] = lmt[0, m]
+                out[i, j, TV_LMT + m] = lmt[0, m]
                 for k in range(3):
-                    out[i, j, 35 + 3 * m + k] = ma[0, m, k]
+                    out[i, j, TV_R + 3 * m + k] = ma[0, m, k]
 
 
 def build_leg_table(cm_args, /, *, grid: TableGrid = DEFAULT_GRID) -> LegTable:
@@ -203,7 +221,7 @@ def build_leg_table(cm_args, /, *, grid: TableGrid = DEFAULT_GRID) -> LegTable:
     ----------
     cm_args : tuple
         ``(geo, tx_table, ty_table, com_local, mass, inertia, sc, horner_codes, coefficients)``, the first
-        arrays of :meth:`cyclecli.model.simulate.CompiledModel.args`.
+        arrays of the model bundle :meth:`cyclecli.model.simulate.CompiledModel.bundle`.
     grid : TableGrid, keyword-only
 
     Returns
@@ -215,7 +233,7 @@ def build_leg_table(cm_args, /, *, grid: TableGrid = DEFAULT_GRID) -> LegTable:
     geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs = cm_args[:9]
     theta, phi = grid.nodes_rad()
     exact = np.empty((theta.size, phi.size, NV))
-    _node_values(theta, phi, geo, txt, tyt, com, mass, inertia, hcodes, coefs, float(sc[13]), exact)
+    node_values(theta, phi, geo, txt, tyt, com, mass, inertia, hcodes, coefs, float(sc[SC_SCALE]), exact)
     # rows of phi where a node is not closable are cut off the ends of the range
     bad = np.isnan(exact).any(axis=(0, 2))
     keep = np.flatnonzero(~bad)
@@ -241,14 +259,14 @@ def interpolate_leg(nodes, grid, theta, phi, out, leg):
 
     Returns False (``out`` untouched) when ``phi`` is outside the table.
     """
-    dt = grid[1]
+    dt = grid[TG_DTHETA]
     u = theta / dt
     fi = math.floor(u)
     u -= fi
-    n_t = int(grid[0])
+    n_t = int(grid[TG_N_THETA])
     i = int(fi) % n_t
-    v = (phi - grid[2]) / grid[3]
-    if not (v >= 0.0 and v < grid[4] - 1.0):
+    v = (phi - grid[TG_PHI0]) / grid[TG_DPHI]
+    if not (v >= 0.0 and v < grid[TG_N_PHI] - 1.0):
         return False
     fj = math.floor(v)
     v -= fj
@@ -306,9 +324,9 @@ def tabulated_kinematics(tv, theta_d, phi_l_d, phi_r_d, z, zd, jz):
     for leg in range(2):
         phd = phi_r_d if leg == 0 else phi_l_d
         for k in range(3):
-            z[leg, k] = tv[leg, k]
-            jz[leg, k, 0] = tv[leg, 3 + 2 * k]
-            jz[leg, k, 1] = tv[leg, 4 + 2 * k]
+            z[leg, k] = tv[leg, TV_Z + k]
+            jz[leg, k, 0] = tv[leg, TV_JZ + 2 * k]
+            jz[leg, k, 1] = tv[leg, TV_JZ + 1 + 2 * k]
             zd[leg, k] = jz[leg, k, 0] * theta_d + jz[leg, k, 1] * phd
 
 
@@ -327,9 +345,11 @@ def tabulated_mass_and_bias(tv, qd, crank_inertia, gravity, tau, jz, mm, bias):
         for i in range(3):
             bias[0] += jz[leg, i, 0] * tau[leg, i]
             bias[ip] += jz[leg, i, 1] * tau[leg, i]
-        mm[0, 0] += tv[leg, 9]
-        mm[0, ip] += tv[leg, 10]
-        mm[ip, 0] += tv[leg, 10]
-        mm[ip, ip] += tv[leg, 11]
-        bias[0] += tv[leg, 12] * td * td + tv[leg, 13] * td * pd + tv[leg, 14] * pd * pd + gravity * tv[leg, 18]
-        bias[ip] += tv[leg, 15] * td * td + tv[leg, 16] * td * pd + tv[leg, 17] * pd * pd + gravity * tv[leg, 19]
+        mm[0, 0] += tv[leg, TV_M]
+        mm[0, ip] += tv[leg, TV_M + 1]
+        mm[ip, 0] += tv[leg, TV_M + 1]
+        mm[ip, ip] += tv[leg, TV_M + 2]
+        bias[0] += (tv[leg, TV_BV] * td * td + tv[leg, TV_BV + 1] * td * pd + tv[leg, TV_BV + 2] * pd * pd
+                    + gravity * tv[leg, TV_G])
+        bias[ip] += (tv[leg, TV_BV + 3] * td * td + tv[leg, TV_BV + 4] * td * pd + tv[leg, TV_BV + 5] * pd * pd
+                     + gravity * tv[leg, TV_G + 1])

@@ -216,7 +216,7 @@ class ModelBatchSimulator:
         try:
             from cyclecli.model import simulate_batch
         except ImportError:  # the package root does not re-export it yet
-            from cyclecli.model.simulate import simulate_batch
+            from cyclecli.model.batch import simulate_batch
 
         return simulate_batch(self.model, np.atleast_2d(X), revolutions=self.revolutions, n_grid=self.n_grid,
                               compiled=self.compiled, muscle_work=self.muscle_work)
