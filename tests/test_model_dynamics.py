@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import reference_kinematics as R
 
 from cyclecli.errors import UserInputError
 from cyclecli.model import dynamics as D
@@ -36,7 +37,7 @@ def test_loop_closes_and_pedal_is_on_the_crank(model, th, ph):
     z, res = _solve(model, th, ph)
     assert res < 1e-12
     pos = np.zeros((K.N_POINTS, 2))
-    K.leg_chain(z, np.zeros(3), model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local, pos,
+    R.leg_chain(z, np.zeros(3), model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local, pos,
                 np.zeros((K.N_POINTS, 2, 3)), np.zeros((K.N_POINTS, 2)))
     r = model.crank_length_m
     np.testing.assert_allclose(pos[K.PEDAL], [r * math.sin(th), r * math.cos(th)], atol=1e-11)
@@ -50,7 +51,7 @@ def test_loop_jacobian_and_convective_terms_match_finite_differences(model, th, 
     z, _ = _solve(model, th, ph)
     jz, zd, zc = np.zeros((3, 2)), np.zeros(3), np.zeros(3)
     thd, phd = 9.4, -3.0
-    K.loop_rates(th, ph, thd, phd, z, model.geo, model.knee.tx_table, model.knee.ty_table, jz, zd, zc)
+    R.loop_rates(th, ph, thd, phd, z, model.geo, model.knee.tx_table, model.knee.ty_table, jz, zd, zc)
     h = 1e-6
     fd = np.c_[(_solve(model, th + h, ph)[0] - _solve(model, th - h, ph)[0]) / (2 * h),
                (_solve(model, th, ph + h)[0] - _solve(model, th, ph - h)[0]) / (2 * h)]
@@ -68,7 +69,7 @@ def test_chain_jacobian_and_convective_accelerations_match_finite_differences(mo
 
     def chain(zz):
         pos, jac, acc = np.zeros((K.N_POINTS, 2)), np.zeros((K.N_POINTS, 2, 3)), np.zeros((K.N_POINTS, 2))
-        K.leg_chain(zz, zd, *args, pos, jac, acc)
+        R.leg_chain(zz, zd, *args, pos, jac, acc)
         return pos, jac, acc
 
     pos, jac, acc = chain(z)

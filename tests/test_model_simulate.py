@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import reference_kinematics as R
 from scipy.integrate import solve_ivp
 
 from cyclecli.model import dynamics as D
@@ -51,14 +52,14 @@ def test_fused_leg_kernel_equals_the_separate_routes(model):
         z1[:2] = K.initial_guess(th, ph, *args)
         K.solve_loop(th, ph, *args, z1)
         jz1, zd1, zc1 = np.zeros((3, 2)), np.zeros(3), np.zeros(3)
-        K.loop_rates(th, ph, thd, phd, z1, *args, jz1, zd1, zc1)
+        R.loop_rates(th, ph, thd, phd, z1, *args, jz1, zd1, zc1)
         pos1, jac1, acc1 = np.zeros((7, 2)), np.zeros((7, 2, 3)), np.zeros((7, 2))
-        K.leg_chain(z1, zd1, *args, model.com_local, pos1, jac1, acc1)
+        R.leg_chain(z1, zd1, *args, model.com_local, pos1, jac1, acc1)
         z2 = np.zeros(3)
         z2[:2] = K.initial_guess(th, ph, *args)
         jz2, zd2, zc2 = np.zeros((3, 2)), np.zeros(3), np.zeros(3)
         pos2, jac2, acc2 = np.zeros((7, 2)), np.zeros((7, 2, 3)), np.zeros((7, 2))
-        res = K.leg_state(th, ph, thd, phd, *args, model.com_local, z2, zd2, zc2, jz2, pos2, jac2, acc2)
+        res = R.leg_state(th, ph, thd, phd, *args, model.com_local, z2, zd2, zc2, jz2, pos2, jac2, acc2)
         assert res < 1e-12
         for a, b in [(z1, z2), (jz1, jz2), (zd1, zd2), (zc1, zc2), (pos1, pos2), (jac1, jac2), (acc1, acc2)]:
             np.testing.assert_allclose(a, b, atol=1e-10)

@@ -38,13 +38,8 @@ import math
 import numba
 import numpy as np
 
-from cyclecli.model.kinematics import (
-    FOOT_COM,
-    N_POINTS,
-    PEDAL,
-    initial_guess,
-    legs_state_at,
-)
+from cyclecli.model.kinematics import initial_guess, legs_state_at
+from cyclecli.model.layout import FEMUR_COM, FOOT_COM, N_POINTS, PEDAL, PEDAL_Q, TIBIA_COM
 
 LOOP_TOLERANCE_M = 1e-9
 """Largest accepted loop residual (m)."""
@@ -52,11 +47,11 @@ LOOP_TOLERANCE_M = 1e-9
 RIGHT, LEFT = 0, 1
 """Leg indices in the per-leg work arrays (right leg first, as the muscle state layout)."""
 
-PEDAL_INDEX = (2, 1)
-"""Index in q of each leg's pedal angle: right leg -> q[2], left leg -> q[1]."""
+PEDAL_INDEX = PEDAL_Q
+"""Index in q of each leg's pedal angle: right leg -> q[2], left leg -> q[1] (layout ``PEDAL_Q``)."""
 
-# segment order in the mass arrays: femur, tibia, foot -> rows of leg_chain's point arrays
-_SEG_POINTS = (4, 5, 6)
+# segment order in the mass arrays: femur, tibia, foot -> rows of the point arrays
+_SEG_POINTS = (FEMUR_COM, TIBIA_COM, FOOT_COM)
 # angular Jacobian of femur, tibia, foot w.r.t. z = (h, k, a)
 _SEG_ANG = ((1.0, 0.0, 0.0), (1.0, -1.0, 0.0), (1.0, -1.0, 1.0))
 

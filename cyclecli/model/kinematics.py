@@ -36,132 +36,49 @@ import numba
 import numpy as np
 
 from cyclecli.model.knee import tibia_origin_in_femur
-
-GEO_FIELDS = ("hip_x_m", "hip_y_m", "pelvis_angle_rad", "crank_length_m", "tibia_length_m", "spindle_x_m",
-              "spindle_y_m", "pedal_to_foot_angle_rad", "geometry_scale")
-"""Layout of the packed geometry array ``geo`` (hip relative to the crank centre, global frame)."""
-
-N_GEO = len(GEO_FIELDS)
-
-# rows of the point arrays returned by leg_chain
-POINTS = ("hip", "knee", "ankle", "pedal", "femur_com", "tibia_com", "foot_com")
-"""Rows of the point arrays of :func:`leg_chain`."""
-N_POINTS = len(POINTS)
-HIP, KNEE, ANKLE, PEDAL, FEMUR_COM, TIBIA_COM, FOOT_COM = range(N_POINTS)
+from cyclecli.model.layout import (  # noqa: F401 - GEO_FIELDS, N_GEO, POINTS: the layouts documented here
+    ANKLE,
+    FEMUR_COM,
+    FOOT_COM,
+    GEO_CRANK_LENGTH,
+    GEO_FIELDS,
+    GEO_HIP_X,
+    GEO_HIP_Y,
+    GEO_PEDAL_TO_FOOT,
+    GEO_PELVIS_ANGLE,
+    GEO_SCALE,
+    GEO_SPINDLE_X,
+    GEO_SPINDLE_Y,
+    GEO_TIBIA_LENGTH,
+    HIP,
+    KNEE,
+    N_GEO,
+    N_POINTS,
+    PEDAL,
+    POINTS,
+    TIBIA_COM,
+)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _rot(a, x, y):
+def rotate(a, x, y):
+    """``R(a) (x, y)``: the vector (x, y) turned by the angle ``a`` (rad, CCW)."""
     c = math.cos(a)
     s = math.sin(a)
     return c * x - s * y, s * x + c * y
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def leg_chain(z, zd, geo, tx_table, ty_table, com_local, pos, jac, acc_c):
-    """Open-chain kinematics of one leg from its joint coordinates.
-
-    Parameters
-    ----------
-    z : ndarray, shape (3,)
-        hip_flexion, knee_flexion, ankle_dorsiflexion (rad).
-    zd : ndarray, shape (3,)
-        Their rates (rad/s).
-    geo : ndarray, shape (N_GEO,)
-        Packed geometry (:data:`GEO_FIELDS`).
-    tx_table, ty_table : ndarray
-        Knee translation splines (:class:`cyclecli.model.knee.KneeKinematics`).
-    com_local : ndarray, shape (3, 2)
-        Centres of mass of femur, tibia and foot in their own frames (m).
-    pos : ndarray, shape (N_POINTS, 2)
-        Output: positions of :data:`POINTS` (global, m).
-    jac : ndarray, shape (N_POINTS, 2, 3)
-        Output: d position / d z (m/rad).
-    acc_c : ndarray, shape (N_POINTS, 2)
-        Output: convective accelerations ``(dJ/dt) z'`` (m/s^2), i.e. the accelerations when ``z'' = 0``.
-    """
-    h, k, a = z[0], z[1], z[2]
-    hd, kd, ad = zd[0], zd[1], zd[2]
-    a1 = geo[2] + h
-    a2 = a1 - k
-    a3 = a2 + a
-    w1 = hd
-    w2 = hd - kd
-    w3 = w2 + ad
-    tx, ty, dtx, dty, ddtx, ddty = tibia_origin_in_femur(tx_table, ty_table, k, geo[8])
-    hx, hy = geo[0], geo[1]
-    rtx, rty = _rot(a1, tx, ty)
-    rdx, rdy = _rot(a1, dtx, dty)
-    rddx, rddy = _rot(a1, ddtx, ddty)
-    kx, ky = hx + rtx, hy + rty
-    ux, uy = _rot(a2, 0.0, -geo[4])
-    ax_, ay_ = kx + ux, ky + uy
-    sx, sy = _rot(a3, geo[5], geo[6])
-    px, py = ax_ + sx, ay_ + sy
-    cfx, cfy = _rot(a1, com_local[0, 0], com_local[0, 1])
-    ctx, cty = _rot(a2, com_local[1, 0], com_local[1, 1])
-    cpx, cpy = _rot(a3, com_local[2, 0], com_local[2, 1])
-    pos[HIP, 0], pos[HIP, 1] = hx, hy
-    pos[KNEE, 0], pos[KNEE, 1] = kx, ky
-    pos[ANKLE, 0], pos[ANKLE, 1] = ax_, ay_
-    pos[PEDAL, 0], pos[PEDAL, 1] = px, py
-    pos[FEMUR_COM, 0], pos[FEMUR_COM, 1] = hx + cfx, hy + cfy
-    pos[TIBIA_COM, 0], pos[TIBIA_COM, 1] = kx + ctx, ky + cty
-    pos[FOOT_COM, 0], pos[FOOT_COM, 1] = ax_ + cpx, ay_ + cpy
-    # knee centre acceleration with z'' = 0
-    kacc_x = -w1 * w1 * rtx - 2.0 * w1 * kd * rdy + rddx * kd * kd
-    kacc_y = -w1 * w1 * rty + 2.0 * w1 * kd * rdx + rddy * kd * kd
-    aacc_x = kacc_x - w2 * w2 * ux
-    aacc_y = kacc_y - w2 * w2 * uy
-    for i in range(N_POINTS):
-        for c in range(2):
-            for j in range(3):
-                jac[i, c, j] = 0.0
-        acc_c[i, 0] = 0.0
-        acc_c[i, 1] = 0.0
-    # femur points: knee and femur COM turn with a1 about H
-    for i in (KNEE, FEMUR_COM):
-        dx = pos[i, 0] - hx
-        dy = pos[i, 1] - hy
-        jac[i, 0, 0] = -dy
-        jac[i, 1, 0] = dx
-    acc_c[FEMUR_COM, 0] = -w1 * w1 * cfx
-    acc_c[FEMUR_COM, 1] = -w1 * w1 * cfy
-    # the knee centre also translates along t(k)
-    jac[KNEE, 0, 1] = rdx
-    jac[KNEE, 1, 1] = rdy
-    acc_c[KNEE, 0] = kacc_x
-    acc_c[KNEE, 1] = kacc_y
-    # tibia and foot points
-    for i in (ANKLE, TIBIA_COM, PEDAL, FOOT_COM):
-        jac[i, 0, 0] = -(pos[i, 1] - hy)
-        jac[i, 1, 0] = pos[i, 0] - hx
-        jac[i, 0, 1] = rdx + (pos[i, 1] - ky)
-        jac[i, 1, 1] = rdy - (pos[i, 0] - kx)
-    acc_c[ANKLE, 0] = aacc_x
-    acc_c[ANKLE, 1] = aacc_y
-    acc_c[TIBIA_COM, 0] = kacc_x - w2 * w2 * ctx
-    acc_c[TIBIA_COM, 1] = kacc_y - w2 * w2 * cty
-    for i in (PEDAL, FOOT_COM):
-        jac[i, 0, 2] = -(pos[i, 1] - ay_)
-        jac[i, 1, 2] = pos[i, 0] - ax_
-    acc_c[PEDAL, 0] = aacc_x - w3 * w3 * sx
-    acc_c[PEDAL, 1] = aacc_y - w3 * w3 * sy
-    acc_c[FOOT_COM, 0] = aacc_x - w3 * w3 * cpx
-    acc_c[FOOT_COM, 1] = aacc_y - w3 * w3 * cpy
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _ankle_chain(h, k, geo, tx_table, ty_table):
+def ankle_chain(h, k, geo, tx_table, ty_table):
     """Ankle centre of the chain and its 2x2 Jacobian d(A)/d(h, k)."""
-    a1 = geo[2] + h
+    a1 = geo[GEO_PELVIS_ANGLE] + h
     a2 = a1 - k
-    tx, ty, dtx, dty, _, _ = tibia_origin_in_femur(tx_table, ty_table, k, geo[8])
-    rtx, rty = _rot(a1, tx, ty)
-    rdx, rdy = _rot(a1, dtx, dty)
-    ux, uy = _rot(a2, 0.0, -geo[4])
-    ax_ = geo[0] + rtx + ux
-    ay_ = geo[1] + rty + uy
+    tx, ty, dtx, dty, _, _ = tibia_origin_in_femur(tx_table, ty_table, k, geo[GEO_SCALE])
+    rtx, rty = rotate(a1, tx, ty)
+    rdx, rdy = rotate(a1, dtx, dty)
+    ux, uy = rotate(a2, 0.0, -geo[GEO_TIBIA_LENGTH])
+    ax_ = geo[GEO_HIP_X] + rtx + ux
+    ay_ = geo[GEO_HIP_Y] + rty + uy
     # dA/dh = perp(A - H); dA/dk = R t' - perp(A - K)
     j00 = -(rty + uy)
     j10 = rtx + ux
@@ -188,9 +105,9 @@ def ankle_from_pedal(theta, phi, geo):
     (ax, ay, a3) : floats
         Ankle centre (global, m) and the foot frame angle (rad).
     """
-    r = geo[3]
-    a3 = phi - geo[7]
-    sx, sy = _rot(a3, geo[5], geo[6])
+    r = geo[GEO_CRANK_LENGTH]
+    a3 = phi - geo[GEO_PEDAL_TO_FOOT]
+    sx, sy = rotate(a3, geo[GEO_SPINDLE_X], geo[GEO_SPINDLE_Y])
     return r * math.sin(theta) - sx, r * math.cos(theta) - sy, a3
 
 
@@ -198,11 +115,11 @@ def ankle_from_pedal(theta, phi, geo):
 def initial_guess(theta, phi, geo, tx_table, ty_table):
     """Hip and knee flexion from a two-link (pin-knee) solution with the knee forward of the hip-ankle line."""
     ax_, ay_, _ = ankle_from_pedal(theta, phi, geo)
-    tx, ty, _, _, _, _ = tibia_origin_in_femur(tx_table, ty_table, 1.0, geo[8])
+    tx, ty, _, _, _, _ = tibia_origin_in_femur(tx_table, ty_table, 1.0, geo[GEO_SCALE])
     l1 = math.hypot(tx, ty)
-    l2 = geo[4]
-    dx = ax_ - geo[0]
-    dy = ay_ - geo[1]
+    l2 = geo[GEO_TIBIA_LENGTH]
+    dx = ax_ - geo[GEO_HIP_X]
+    dy = ay_ - geo[GEO_HIP_Y]
     d = min(math.hypot(dx, dy), 0.999 * (l1 + l2))
     cos_knee = (l1 * l1 + l2 * l2 - d * d) / (2.0 * l1 * l2)
     cos_knee = min(1.0, max(-1.0, cos_knee))
@@ -214,7 +131,7 @@ def initial_guess(theta, phi, geo, tx_table, ty_table):
     line = math.atan2(dy, dx)
     thigh_dir = line + beta  # knee above/forward of the hip-ankle line (CCW from it)
     thigh_frame = thigh_dir + 0.5 * math.pi - math.atan2(tx, -ty)
-    return thigh_frame - geo[2], knee
+    return thigh_frame - geo[GEO_PELVIS_ANGLE], knee
 
 
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -263,7 +180,7 @@ def solve_loop(theta, phi, geo, tx_table, ty_table, z, tol_m=1e-12, max_iter=50)
     k = z[1]
     res = 1.0
     for _ in range(max_iter):
-        ax_, ay_, j00, j01, j10, j11 = _ankle_chain(h, k, geo, tx_table, ty_table)
+        ax_, ay_, j00, j01, j10, j11 = ankle_chain(h, k, geo, tx_table, ty_table)
         fx = ax_ - ax_t
         fy = ay_ - ay_t
         res = math.hypot(fx, fy)
@@ -276,70 +193,8 @@ def solve_loop(theta, phi, geo, tx_table, ty_table, z, tol_m=1e-12, max_iter=50)
         k -= dk
     z[0] = h
     z[1] = k
-    z[2] = a3 - (geo[2] + h - k)
+    z[2] = a3 - (geo[GEO_PELVIS_ANGLE] + h - k)
     return res
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def loop_rates(theta, phi, thetad, phid, z, geo, tx_table, ty_table, jz, zd, zdd_c):
-    """Joint-coordinate Jacobian, rates and convective accelerations of one leg on its closed loop.
-
-    Parameters
-    ----------
-    theta, phi : float
-        This leg's crank angle and pedal angle (rad), with ``z`` already solved by :func:`solve_loop`.
-    thetad, phid : float
-        Their rates (rad/s).
-    z : ndarray, shape (3,)
-        Joint coordinates (rad).
-    geo, tx_table, ty_table : ndarray
-        Packed geometry and knee splines.
-    jz : ndarray, shape (3, 2)
-        Output: dz/d(theta, phi).
-    zd : ndarray, shape (3,)
-        Output: joint rates (rad/s).
-    zdd_c : ndarray, shape (3,)
-        Output: joint accelerations for zero crank and pedal accelerations (rad/s^2).
-    """
-    h, k = z[0], z[1]
-    _, _, j00, j01, j10, j11 = _ankle_chain(h, k, geo, tx_table, ty_table)
-    det = j00 * j11 - j01 * j10
-    r = geo[3]
-    a3 = phi - geo[7]
-    sx, sy = _rot(a3, geo[5], geo[6])
-    # dA_pedal/dtheta and dA_pedal/dphi
-    bt_x = r * math.cos(theta)
-    bt_y = -r * math.sin(theta)
-    bp_x = sy
-    bp_y = -sx
-    jz[0, 0] = (j11 * bt_x - j01 * bt_y) / det
-    jz[1, 0] = (-j10 * bt_x + j00 * bt_y) / det
-    jz[0, 1] = (j11 * bp_x - j01 * bp_y) / det
-    jz[1, 1] = (-j10 * bp_x + j00 * bp_y) / det
-    jz[2, 0] = -jz[0, 0] + jz[1, 0]
-    jz[2, 1] = 1.0 - jz[0, 1] + jz[1, 1]
-    for i in range(3):
-        zd[i] = jz[i, 0] * thetad + jz[i, 1] * phid
-    # convective accelerations
-    hd, kd = zd[0], zd[1]
-    a1 = geo[2] + h
-    a2 = a1 - k
-    tx, ty, dtx, dty, ddtx, ddty = tibia_origin_in_femur(tx_table, ty_table, k, geo[8])
-    rtx, rty = _rot(a1, tx, ty)
-    rdx, rdy = _rot(a1, dtx, dty)
-    rddx, rddy = _rot(a1, ddtx, ddty)
-    ux, uy = _rot(a2, 0.0, -geo[4])
-    w1 = hd
-    w2 = hd - kd
-    cx = -w1 * w1 * rtx - 2.0 * w1 * kd * rdy + rddx * kd * kd - w2 * w2 * ux
-    cy = -w1 * w1 * rty + 2.0 * w1 * kd * rdx + rddy * kd * kd - w2 * w2 * uy
-    px = -r * math.sin(theta) * thetad * thetad + phid * phid * sx
-    py = -r * math.cos(theta) * thetad * thetad + phid * phid * sy
-    ex = px - cx
-    ey = py - cy
-    zdd_c[0] = (j11 * ex - j01 * ey) / det
-    zdd_c[1] = (-j10 * ex + j00 * ey) / det
-    zdd_c[2] = -zdd_c[0] + zdd_c[1]
 
 
 def leg_configuration(theta, phi, /, *, geo, tx_table, ty_table, guess=None):
@@ -376,53 +231,25 @@ def leg_configuration(theta, phi, /, *, geo, tx_table, ty_table, guess=None):
     return out, res
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def leg_state(theta, phi, thetad, phid, geo, tx_table, ty_table, com_local, z, zd, zdd_c, jz, pos, jac, acc_c,
-              tol_m=1e-12, max_iter=50):
-    """Everything about one leg for the right-hand side, fused: loop solve, rates, chain kinematics.
-
-    Equivalent to :func:`solve_loop` + :func:`loop_rates` + :func:`leg_chain` (the test suite checks that the
-    two routes agree) but computes each rotation and the knee splines once.
-
-    Parameters
-    ----------
-    theta, phi, thetad, phid : float
-        This leg's crank angle, pedal angle and their rates.
-    geo, tx_table, ty_table, com_local : ndarray
-        Packed geometry, knee splines, body-frame COMs.
-    z : ndarray, shape (3,)
-        In: warm start (hip, knee flexion); out: joint coordinates.
-    zd, zdd_c, jz, pos, jac, acc_c : ndarray
-        Outputs as in :func:`loop_rates` and :func:`leg_chain` (``leg_chain`` with ``zd`` the loop rates).
-
-    Returns
-    -------
-    float
-        Loop residual (m).
-    """
-    return legs_state_at(0, theta, phi, thetad, phid, geo, tx_table, ty_table, com_local, z.reshape((1, 3)),
-                         zd.reshape((1, 3)), zdd_c.reshape((1, 3)), jz.reshape((1, 3, 2)),
-                         pos.reshape((1, N_POINTS, 2)), jac.reshape((1, N_POINTS, 2, 3)),
-                         acc_c.reshape((1, N_POINTS, 2)), tol_m, max_iter)
-
-
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_local, z, zd, zdd_c, jz, pos, jac,
-                  acc_c, tol_m=1e-12, max_iter=50):
-    """:func:`leg_state` of leg ``leg`` writing into the two-leg work arrays (``z[leg]``, ``jac[leg]``, ...).
+def _solve_leg_loop(leg, theta, phi, geo, tx_table, ty_table, z, tol_m, max_iter):
+    """Newton solve of the loop of leg ``leg`` from the warm start ``z[leg, :2]``, written into ``z[leg]``.
 
-    The hot path calls this form: indexing the two-leg arrays directly instead of passing per-leg views avoids
-    creating array views, whose reference counting (atomic increments and decrements) cost about a third of
-    the right-hand side. Arguments as :func:`leg_state`, with every work array carrying a leading leg axis.
+    Returns the loop residual (m) and, at the solution, the bundles the rates and the chain reuse:
+    ``crank = (r sin theta, r cos theta)``, ``rot = (c1, s1, c2, s2, c3, s3)`` (femur, tibia, foot angles),
+    ``knee = (rtx, rty, rdx, rdy, ddtx, ddty)`` (knee translation and its k-derivatives, femur-rotated except the
+    second derivatives), ``foot = (sx, sy, ux, uy)`` (spindle in the foot frame and ankle from knee, global) and
+    the chain Jacobian ``jf = (j00, j01, j10, j11)``.
     """
-    hx, hy, pel, r, lt = geo[0], geo[1], geo[2], geo[3], geo[4]
+    hx, hy, pel, r, lt = (geo[GEO_HIP_X], geo[GEO_HIP_Y], geo[GEO_PELVIS_ANGLE], geo[GEO_CRANK_LENGTH],
+                          geo[GEO_TIBIA_LENGTH])
     st = math.sin(theta)
     ct = math.cos(theta)
-    a3 = phi - geo[7]
+    a3 = phi - geo[GEO_PEDAL_TO_FOOT]
     c3 = math.cos(a3)
     s3 = math.sin(a3)
-    sx = c3 * geo[5] - s3 * geo[6]
-    sy = s3 * geo[5] + c3 * geo[6]
+    sx = c3 * geo[GEO_SPINDLE_X] - s3 * geo[GEO_SPINDLE_Y]
+    sy = s3 * geo[GEO_SPINDLE_X] + c3 * geo[GEO_SPINDLE_Y]
     ax_t = r * st - sx
     ay_t = r * ct - sy
     h = z[leg, 0]
@@ -439,7 +266,7 @@ def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_lo
         s1 = math.sin(a1)
         c2 = math.cos(a2)
         s2 = math.sin(a2)
-        tx, ty, dtx, dty, ddtx, ddty = tibia_origin_in_femur(tx_table, ty_table, k, geo[8])
+        tx, ty, dtx, dty, ddtx, ddty = tibia_origin_in_femur(tx_table, ty_table, k, geo[GEO_SCALE])
         rtx = c1 * tx - s1 * ty
         rty = s1 * tx + c1 * ty
         rdx = c1 * dtx - s1 * dty
@@ -464,10 +291,24 @@ def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_lo
     z[leg, 0] = h
     z[leg, 1] = k
     z[leg, 2] = a3 - a2
-    # loop Jacobian dz/d(theta, phi) and rates
+    return (res, (r * st, r * ct), (c1, s1, c2, s2, c3, s3), (rtx, rty, rdx, rdy, ddtx, ddty), (sx, sy, ux, uy),
+            (j00, j01, j10, j11))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _leg_rates_into(leg, thetad, phid, crank, rot, knee, foot, jf, zd, zdd_c, jz):
+    """Loop Jacobian ``dz/d(theta, phi)``, joint rates and convective joint accelerations of leg ``leg`` from
+    the bundles of :func:`_solve_leg_loop`. Returns the knee and ankle accelerations of the chain with
+    ``z'' = 0`` and the segment rates: ``(kacc_x, kacc_y, aacc_x, aacc_y, w1, w2, w3)``.
+    """
+    rst, rct = crank
+    c1, s1, _, _, _, _ = rot
+    rtx, rty, rdx, rdy, ddtx, ddty = knee
+    sx, sy, ux, uy = foot
+    j00, j01, j10, j11 = jf
     det = j00 * j11 - j01 * j10
-    bt_x = r * ct
-    bt_y = -r * st
+    bt_x = rct
+    bt_y = -rst
     bp_x = sy
     bp_y = -sx
     jz[leg, 0, 0] = (j11 * bt_x - j01 * bt_y) / det
@@ -489,11 +330,24 @@ def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_lo
     kacc_y = -w1 * w1 * rty + 2.0 * w1 * kd * rdx + rddy * kd * kd
     aacc_x = kacc_x - w2 * w2 * ux
     aacc_y = kacc_y - w2 * w2 * uy
-    ex = -r * st * thetad * thetad + phid * phid * sx - aacc_x
-    ey = -r * ct * thetad * thetad + phid * phid * sy - aacc_y
+    ex = -rst * thetad * thetad + phid * phid * sx - aacc_x
+    ey = -rct * thetad * thetad + phid * phid * sy - aacc_y
     zdd_c[leg, 0] = (j11 * ex - j01 * ey) / det
     zdd_c[leg, 1] = (-j10 * ex + j00 * ey) / det
     zdd_c[leg, 2] = -zdd_c[leg, 0] + zdd_c[leg, 1]
+    return kacc_x, kacc_y, aacc_x, aacc_y, w1, w2, w3
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _leg_points_into(leg, geo, com_local, rot, knee, foot, acc, pos, jac, acc_c):
+    """Positions, Jacobians ``d/dz`` and convective accelerations of the :data:`POINTS` of leg ``leg`` from the
+    bundles of :func:`_solve_leg_loop` and ``acc`` of :func:`_leg_rates_into`.
+    """
+    hx, hy = geo[GEO_HIP_X], geo[GEO_HIP_Y]
+    c1, s1, c2, s2, c3, s3 = rot
+    rtx, rty, rdx, rdy, _, _ = knee
+    sx, sy, ux, uy = foot
+    kacc_x, kacc_y, aacc_x, aacc_y, w1, w2, w3 = acc
     # chain positions
     kx, ky = hx + rtx, hy + rty
     ax_, ay_ = kx + ux, ky + uy
@@ -546,4 +400,38 @@ def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_lo
     acc_c[leg, PEDAL, 1] = aacc_y - w3 * w3 * sy
     acc_c[leg, FOOT_COM, 0] = aacc_x - w3 * w3 * cpx
     acc_c[leg, FOOT_COM, 1] = aacc_y - w3 * w3 * cpy
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def legs_state_at(leg, theta, phi, thetad, phid, geo, tx_table, ty_table, com_local, z, zd, zdd_c, jz, pos, jac,
+                  acc_c, tol_m=1e-12, max_iter=50):
+    """Everything about leg ``leg`` for the right-hand side, fused, into the two-leg work arrays (``z[leg]``,
+    ``jac[leg]``, ...): loop solve, rates, chain kinematics. Returns the loop residual (m).
+
+    Equivalent to solving the loop (:func:`solve_loop`), then its rates and the open chain (the reference routines
+    ``loop_rates`` and ``leg_chain`` of ``tests/reference_kinematics.py``; the test suite checks that the two
+    routes agree) but computes each rotation and the knee splines once. The hot path calls this form: indexing the
+    two-leg arrays directly instead of passing per-leg views avoids creating array views, whose reference
+    counting (atomic increments and decrements) cost about a third of the right-hand side.
+
+    Parameters
+    ----------
+    leg : int
+        0 right, 1 left.
+    theta, phi, thetad, phid : float
+        This leg's crank angle, pedal angle and their rates.
+    geo, tx_table, ty_table, com_local : ndarray
+        Packed geometry (:data:`GEO_FIELDS`), knee splines, body-frame COMs.
+    z : ndarray, shape (2, 3)
+        In: warm start (hip, knee flexion); out: joint coordinates.
+    zd, zdd_c : ndarray, shape (2, 3)
+        Out: joint rates and convective joint accelerations.
+    jz : ndarray, shape (2, 3, 2)
+        Out: ``dz/d(theta, phi)``.
+    pos, jac, acc_c : ndarray, shapes (2, N_POINTS, 2), (2, N_POINTS, 2, 3), (2, N_POINTS, 2)
+        Out: point positions, ``d/dz`` Jacobians and convective accelerations.
+    """
+    res, crank, rot, knee, foot, jf = _solve_leg_loop(leg, theta, phi, geo, tx_table, ty_table, z, tol_m, max_iter)
+    acc = _leg_rates_into(leg, thetad, phid, crank, rot, knee, foot, jf, zd, zdd_c, jz)
+    _leg_points_into(leg, geo, com_local, rot, knee, foot, acc, pos, jac, acc_c)
     return res

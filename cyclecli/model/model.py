@@ -41,8 +41,8 @@ import numpy as np
 from cyclecli.config import from_mapping, load_toml
 from cyclecli.errors import UserInputError
 from cyclecli.inverse.anthropometry import LegSegments, dempster_leg
-from cyclecli.model.kinematics import N_GEO
 from cyclecli.model.knee import KneeKinematics, tibia_origin_in_femur
+from cyclecli.model.layout import N_GEO
 from cyclecli.model.musculotendon.curves import CurveSet
 from cyclecli.model.musculotendon.data import ParameterSet
 
