@@ -18,7 +18,7 @@ import numpy as np
 from cyclecli.conventions import TRACKED_QUANTITIES
 from cyclecli.model.excitation import ExcitationPattern
 from cyclecli.model.integrate import STATUS_OK, excitation_edges, fixed_step
-from cyclecli.model.layout import MUS_BLOCKS, N_MUS, N_MUS_LEG, N_PARAMS, NREC_CORE, NREC_FULL, REC_CORE
+from cyclecli.model.layout import MUS_BLOCKS, N_MUS, N_MUS_LEG, N_PARAMS, NREC_CORE, NREC_FULL, Q_THETA, QD0, REC_CORE
 from cyclecli.model.record import (
     TRACKED_KEYS,
     grid_fiber_power_W,
@@ -133,9 +133,9 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     edges = np.zeros((m, max(1, int(n_edges.max()))))
     for i, e in enumerate(edge_list):
         edges[i, :e.size] = e
-    theta_ends = y0s[:, 0] + 2 * math.pi * revolutions
-    theta_starts = y0s[:, 0] + 2 * math.pi * (revolutions - 1)
-    t_max = it.max_time_factor * 2 * math.pi * revolutions / max(float(np.min(y0s[:, 3])), 1e-3)
+    theta_ends = y0s[:, Q_THETA] + 2 * math.pi * revolutions
+    theta_starts = y0s[:, Q_THETA] + 2 * math.pi * (revolutions - 1)
+    t_max = it.max_time_factor * 2 * math.pi * revolutions / max(float(np.min(y0s[:, QD0])), 1e-3)
     n_max = int(t_max / h) + 3
     ncol = NREC_FULL if muscle_work else NREC_CORE
     cols = np.arange(ncol)
@@ -144,21 +144,19 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     ok = np.zeros(m, dtype=np.bool_)
     integrate = fixed_step(name)
     mdl = cm.bundle()
-    n_threads = min(m, numba.get_num_threads())
     job = functools.partial(_batch_one, integrate, y0s=y0s, excs=excs, edges=edges, n_edges=n_edges, h=h,
                             theta_ends=theta_ends, t_max=t_max, n_max=n_max, n_grid=n_grid, theta_starts=theta_starts,
                             cols=cols, out=out, status=status, ok=ok, mdl=mdl,
                             full=bool(muscle_work))
-    if n_threads <= 1:
-        for i in range(m):
-            job(i)
-    else:  # the compiled integration releases the GIL: plain threads run the candidates in parallel
-        pool = concurrent.futures.ThreadPoolExecutor(max_workers=n_threads)
-        try:
-            for f in [pool.submit(job, i) for i in range(m)]:
-                f.result()
-        finally:  # on an interrupt, neither wait for the running candidates nor start the queued ones
-            pool.shutdown(wait=False, cancel_futures=True)
+    _run_candidates(job, m)
+    return _summarise(cm, out, ok, n_grid=n_grid, muscle_work=muscle_work)
+
+
+def _summarise(cm, out, ok, /, *, n_grid, muscle_work):
+    """The :class:`BatchResult` of the resampled last revolutions ``out`` (m, n_cols, n_grid) (``ok`` is updated:
+    a degenerate or non-finite candidate becomes not ok).
+    """
+    m = out.shape[0]
     tracked = np.full((m, len(TRACKED_QUANTITIES), n_grid), np.nan)
     cadence = np.full(m, np.nan)
     d_kin = np.full(m, np.nan)
@@ -189,4 +187,21 @@ def simulate_batch(model, X, /, *, revolutions=4, n_grid=100, integrator=None, s
     return BatchResult(tracked=tracked, mean_cadence_rpm=cadence, ok=ok,
                        crank_angle_deg=np.arange(n_grid) * 360.0 / n_grid, delta_kinetic_energy_J=d_kin,
                        brake_work_J=w_brake, negative_work_J=neg_work)
+
+
+def _run_candidates(job, m, /):
+    """``job(i)`` for the m candidates, on ``numba.get_num_threads()`` Python threads (the compiled integration
+    releases the GIL).
+    """
+    n_threads = min(m, numba.get_num_threads())
+    if n_threads <= 1:
+        for i in range(m):
+            job(i)
+    else:  # the compiled integration releases the GIL: plain threads run the candidates in parallel
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=n_threads)
+        try:
+            for f in [pool.submit(job, i) for i in range(m)]:
+                f.result()
+        finally:  # on an interrupt, neither wait for the running candidates nor start the queued ones
+            pool.shutdown(wait=False, cancel_futures=True)
 

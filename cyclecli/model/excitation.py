@@ -40,6 +40,7 @@ from numba import njit
 
 from cyclecli.conventions import EXCITATION_GROUPS, MUSCLE_GROUPS, MUSCLE_NAMES
 from cyclecli.errors import UserInputError
+from cyclecli.model.layout import N_GROUPS, N_PARAMS, P_MAGNITUDE, P_OFFSET, P_ONSET
 
 __all__ = [
     "N_GROUPS",
@@ -49,8 +50,6 @@ __all__ = [
     "muscle_group_index",
     "excitations_at",
 ]
-
-N_GROUPS = len(EXCITATION_GROUPS)
 
 N_MUSCLES_PER_LEG = len(MUSCLE_NAMES)
 
@@ -128,10 +127,11 @@ class ExcitationPattern:
     def from_vector(cls, x, /) -> ExcitationPattern:
         """Pattern from the optimiser's vector ``x = [onset_deg x 9, offset_deg x 9, magnitude x 9]``."""
         x = np.asarray(x, dtype=float)
-        if x.shape != (3 * N_GROUPS,):
-            raise ValueError(f"excitation vector must have shape ({3 * N_GROUPS},), got {x.shape}")
+        if x.shape != (N_PARAMS,):
+            raise ValueError(f"excitation vector must have shape ({N_PARAMS},), got {x.shape}")
         n = N_GROUPS
-        return cls(tuple(x[:n]), tuple(x[n:2 * n]), tuple(x[2 * n:]))
+        return cls(tuple(x[P_ONSET:P_ONSET + n]), tuple(x[P_OFFSET:P_OFFSET + n]),
+                   tuple(x[P_MAGNITUDE:P_MAGNITUDE + n]))
 
     @classmethod
     def from_groups(cls, groups, /) -> ExcitationPattern:

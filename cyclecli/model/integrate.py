@@ -232,7 +232,7 @@ def run_radau(cm, y0, pattern, *, theta_end, t_max, full, ncol, rtol, atol):
         return dy
 
     def done(t, y):
-        return y[0] - theta_end
+        return y[Q_THETA] - theta_end
 
     done.terminal = True
     done.direction = 1

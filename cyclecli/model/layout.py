@@ -22,6 +22,8 @@ State vector, 66 entries::
 
 from __future__ import annotations
 
+from cyclecli.conventions import EXCITATION_GROUPS
+
 # ----------------------------------------------------------------------------------------------------------
 # muscles and excitation groups
 # ----------------------------------------------------------------------------------------------------------
@@ -30,8 +32,8 @@ N_MUS_LEG = 15
 """Musculotendon actuators per leg (NH98 Table 1)."""
 N_MUS = 2 * N_MUS_LEG
 """Actuators of both legs: right leg 0..14, left leg 15..29."""
-N_GROUPS = 9
-"""Excitation groups (NH98: muscles sharing an EMG pattern share one block excitation)."""
+N_GROUPS = len(EXCITATION_GROUPS)
+"""Excitation groups (9) (NH98: muscles sharing an EMG pattern share one block excitation)."""
 
 # ----------------------------------------------------------------------------------------------------------
 # state vector

@@ -30,6 +30,9 @@ from cyclecli.model.layout import (
     N_MUS,
     NREC_CORE,
     PEDAL,
+    Q_PHI_L,
+    Q_PHI_R,
+    Q_THETA,
     QD0,
     REC,
     REC_ACC,
@@ -87,8 +90,8 @@ def kinematics_for_record(y, res, mdl, wk):
     z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = wk
     if tgrid.shape[0] == 0:
         return res
-    res = legs_kinematics_q(y[0], y[1], y[2], y[3], y[4], y[5], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac,
-                            acc_c)
+    res = legs_kinematics_q(y[Q_THETA], y[Q_PHI_L], y[Q_PHI_R], y[QD0 + Q_THETA], y[QD0 + Q_PHI_L],
+                            y[QD0 + Q_PHI_R], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac, acc_c)
     passive_torques_into(sc, z, zd, tau)
     for leg in range(2):
         for j in range(3):

@@ -88,6 +88,12 @@ from cyclecli.model.layout import (
 )
 from cyclecli.model.musclegeometry import mtu_length_and_moment_arms_into
 from cyclecli.model.musculotendon.experimental import tendon_force_fiber_velocity_and_stiffness_one
+from cyclecli.model.musculotendon.parameters import (
+    MP_OPTIMAL_FIBER_LENGTH,
+    MP_PEAK_FORCE,
+    MP_TENDON_SLACK_LENGTH,
+    MP_THICKNESS,
+)
 from cyclecli.model.musculotendon.simd import tendon_forces_and_fiber_velocities_into
 from cyclecli.model.tabulation import interpolate_legs, tabulated_kinematics, tabulated_mass_and_bias
 
@@ -185,7 +191,8 @@ def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, sc, hcodes, coefs, 
     if stiff:
         for i in range(N_MUS):
             f, v, dv_dl, dv_dlmt = tendon_force_fiber_velocity_and_stiffness_one(
-                mus[MUS_LMT, i], y[FIBER0 + i], y[ACT0 + i], mp[i, 0], mp[i, 1], mp[i, 2], mp[i, 3], cp)
+                mus[MUS_LMT, i], y[FIBER0 + i], y[ACT0 + i], mp[i, MP_PEAK_FORCE], mp[i, MP_OPTIMAL_FIBER_LENGTH],
+                mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
             mus[MUS_DVDL, i] = dv_dl
             mus[MUS_DVDLMT, i] = dv_dlmt
             mus[MUS_FORCE, i] = f
@@ -274,8 +281,8 @@ def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
 def initial_guesses(y0, geo, txt, tyt, z):
     """Two-link starting points of both loop solvers at the state ``y0`` (written into ``z[leg, :2]``)."""
     for leg in range(2):
-        theta = y0[0] + (0.0 if leg == 0 else math.pi)
-        ip = 2 if leg == 0 else 1
+        theta = y0[Q_THETA] + (0.0 if leg == 0 else math.pi)
+        ip = Q_PHI_R if leg == 0 else Q_PHI_L
         z[leg, 0], z[leg, 1] = initial_guess(theta, y0[ip], geo, txt, tyt)
 
 

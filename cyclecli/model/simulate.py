@@ -71,8 +71,10 @@ from cyclecli.model.layout import (
     NREC_CORE,
     NREC_FULL,
     PEDAL_Q,
+    Q_THETA,
     QD0,
     REC_CORE,
+    REC_T,
     REC_Y,
     SC,
     StateLayout,
@@ -80,7 +82,7 @@ from cyclecli.model.layout import (
 from cyclecli.model.musclegeometry import horner_codes, load_muscle_geometry
 from cyclecli.model.musculotendon.data import MuscleSet, model_curve_parameters
 from cyclecli.model.musculotendon.equilibrium import equilibrium_fiber_lengths
-from cyclecli.model.musculotendon.parameters import pack_muscle_parameters
+from cyclecli.model.musculotendon.parameters import MP_OPTIMAL_FIBER_LENGTH, pack_muscle_parameters
 from cyclecli.model.record import TRACKED_KEYS, last_revolution, per_revolution
 from cyclecli.model.rhs import NO_GRID, NO_TABLE, W_MUS, RightHandSide, exc_array
 from cyclecli.model.tabulation import DEFAULT_GRID, Geometry, build_leg_table
@@ -88,7 +90,7 @@ from cyclecli.model.tabulation import DEFAULT_GRID, Geometry, build_leg_table
 logger = logging.getLogger(__name__)
 
 __all__ = ["TRACKED_KEYS", "CompiledModel", "SimulationResult", "StateLayout", "compile_model", "hot_path_cached",
-           "initial_state", "simulate", "warm_up"]
+           "initial_state", "pack_scalars", "simulate", "warm_up"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -159,6 +161,50 @@ class CompiledModel:
 _COMPILED_CACHE: dict = {}
 
 
+def pack_scalars(model, /, *, muscles_on, gravity_m_s2, ramp_deg) -> np.ndarray:
+    """The scalar parameter vector ``sc`` of the compiled model (layout :data:`cyclecli.model.layout.SC_FIELDS`).
+
+    Parameters
+    ----------
+    model : BicycleRiderModel
+    muscles_on : bool
+    gravity_m_s2 : float
+    ramp_deg : float
+        As :func:`compile_model`.
+
+    Returns
+    -------
+    ndarray, shape (N_SC,)
+        Crank inertia, gravity, joint damping, crank load, activation time constants (NH98 eq. 2), muscle switch,
+        geometry scale, excitation ramp, joint springs (zero) and joint stops, in SI units.
+    """
+    t = model.tables
+    sc = np.zeros(N_SC)
+    c, f = t.crank_load, t.friction
+    sc[SC["crank_inertia"]] = model.crank_inertia_kgm2
+    sc[SC["gravity"]] = gravity_m_s2
+    sc[SC["damp_hip"]] = f.hip_damping_Nms_per_rad
+    sc[SC["damp_knee"]] = f.knee_damping_Nms_per_rad
+    sc[SC["damp_ankle"]] = f.ankle_damping_Nms_per_rad
+    sc[SC["bearing"]] = c.bearing_damping_Nms_per_rad
+    sc[SC["load_mode"]] = MODE_CODES[c.mode.value]
+    sc[SC["power"]] = c.target_power_W
+    sc[SC["omega_ref"]] = rpm_to_rad_s(c.reference_cadence_rpm)
+    sc[SC["omega_min"]] = rpm_to_rad_s(c.min_cadence_rpm)
+    sc[SC["tau_act"]] = t.activation.tau_act_s
+    sc[SC["tau_deact"]] = t.activation.tau_deact_s
+    sc[SC["muscles_on"]] = 1.0 if muscles_on else 0.0
+    sc[SC["scale"]] = t.rider.geometry_scale
+    sc[SC["ramp_rad"]] = math.radians(ramp_deg)
+    jl = t.joint_limits
+    sc[SC["knee_ext_limit"]] = math.radians(jl.knee_extension_limit_deg)
+    sc[SC["knee_ext_k"]] = jl.knee_extension_stiffness_Nm_per_rad2
+    sc[SC["ankle_min"]] = math.radians(jl.ankle_plantarflexion_limit_deg)
+    sc[SC["ankle_max"]] = math.radians(jl.ankle_dorsiflexion_limit_deg)
+    sc[SC["ankle_k"]] = jl.ankle_stiffness_Nm_per_rad2
+    return sc
+
+
 def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_deg=0.0,
                   geometry=Geometry.TABULATED, table_grid=DEFAULT_GRID) -> CompiledModel:
     """Pack a :class:`~cyclecli.model.model.BicycleRiderModel` into the arrays of the compiled hot path.
@@ -205,29 +251,7 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     # curve knot in the data file changes the simulation
     hill_curves, curves = model_curve_parameters(model.muscle_file, curve_set=t.muscles.muscle_curves,
                                                  muscles_on=muscles_on)
-    sc = np.zeros(N_SC)
-    c, f = t.crank_load, t.friction
-    sc[SC["crank_inertia"]] = model.crank_inertia_kgm2
-    sc[SC["gravity"]] = gravity_m_s2
-    sc[SC["damp_hip"]] = f.hip_damping_Nms_per_rad
-    sc[SC["damp_knee"]] = f.knee_damping_Nms_per_rad
-    sc[SC["damp_ankle"]] = f.ankle_damping_Nms_per_rad
-    sc[SC["bearing"]] = c.bearing_damping_Nms_per_rad
-    sc[SC["load_mode"]] = MODE_CODES[c.mode.value]
-    sc[SC["power"]] = c.target_power_W
-    sc[SC["omega_ref"]] = rpm_to_rad_s(c.reference_cadence_rpm)
-    sc[SC["omega_min"]] = rpm_to_rad_s(c.min_cadence_rpm)
-    sc[SC["tau_act"]] = t.activation.tau_act_s
-    sc[SC["tau_deact"]] = t.activation.tau_deact_s
-    sc[SC["muscles_on"]] = 1.0 if muscles_on else 0.0
-    sc[SC["scale"]] = t.rider.geometry_scale
-    sc[SC["ramp_rad"]] = math.radians(ramp_deg)
-    jl = t.joint_limits
-    sc[SC["knee_ext_limit"]] = math.radians(jl.knee_extension_limit_deg)
-    sc[SC["knee_ext_k"]] = jl.knee_extension_stiffness_Nm_per_rad2
-    sc[SC["ankle_min"]] = math.radians(jl.ankle_plantarflexion_limit_deg)
-    sc[SC["ankle_max"]] = math.radians(jl.ankle_dorsiflexion_limit_deg)
-    sc[SC["ankle_k"]] = jl.ankle_stiffness_Nm_per_rad2
+    sc = pack_scalars(model, muscles_on=muscles_on, gravity_m_s2=gravity_m_s2, ramp_deg=ramp_deg)
     hcodes = horner_codes(np.ascontiguousarray(exponents))
     coefficients = np.ascontiguousarray(coefficients)
     nodes, grid = NO_TABLE, NO_GRID
@@ -280,7 +304,7 @@ def initial_state(model, pattern, /, *, compiled=None, crank_angle_deg=None, cad
     th0 = math.radians(s.crank_angle_deg if crank_angle_deg is None else crank_angle_deg)
     w0 = rpm_to_rad_s(s.cadence_rpm if cadence_rpm is None else cadence_rpm)
     y = np.zeros(N_STATE)
-    y[0] = th0
+    y[Q_THETA] = th0
     y[QD0] = w0
     mean, amp, ph = (math.radians(v) for v in (s.pedal_angle_mean_deg + pedal_angle_offset_deg,
                                                s.pedal_angle_amplitude_deg, s.pedal_angle_phase_deg))
@@ -296,7 +320,7 @@ def initial_state(model, pattern, /, *, compiled=None, crank_angle_deg=None, cad
     # musculotendon lengths and velocities at the initial posture
     f = RightHandSide(cm, pattern, y0=y)
     dy = np.zeros(N_STATE)
-    y[StateLayout.fiber_length] = cm.muscle_params[:, 1]  # placeholder for the kinematics pass
+    y[StateLayout.fiber_length] = cm.muscle_params[:, MP_OPTIMAL_FIBER_LENGTH]  # placeholder for the kinematics pass
     f.into(y, dy)
     mus = f.work[W_MUS]
     lmt, vmt = mus[MUS_LMT].copy(), mus[MUS_VMT].copy()
@@ -366,8 +390,8 @@ def _run(cm, y0, pattern, *, revolutions, integrator, step_s, full, rtol=None, a
     model = cm.model
     it = model.tables.integrator
     h = it.step_s if step_s is None else float(step_s)
-    theta_end = y0[0] + 2.0 * math.pi * revolutions
-    omega0 = max(y0[3], 1e-3)
+    theta_end = y0[Q_THETA] + 2.0 * math.pi * revolutions
+    omega0 = max(y0[QD0], 1e-3)
     t_max = it.max_time_factor * 2.0 * math.pi * revolutions / omega0
     ncol = NREC_FULL if full else NREC_CORE
     if integrator == "radau":
@@ -431,16 +455,16 @@ def simulate(model, pattern, /, *, revolutions=4, n_grid=100, integrator=None, s
     state[:, StateLayout.fiber_length] = history["fiber_length_m"]
     state[:, StateLayout.activation] = history["activation"]
     theta = hist[:, REC_Y]
-    cad, powr = per_revolution(hist, y0[0], revolutions, crank_length_m=model.crank_length_m)
+    cad, powr = per_revolution(hist, y0[Q_THETA], revolutions, crank_length_m=model.crank_length_m)
     last = {}
     if status == STATUS_OK:
-        last = last_revolution(cm, hist, y0[0] + 2 * math.pi * (revolutions - 1), n_grid=n_grid)
+        last = last_revolution(cm, hist, y0[Q_THETA] + 2 * math.pi * (revolutions - 1), n_grid=n_grid)
         if last is None:
             status, last = STATUS_STALLED, {}
     elif theta.size:
-        logger.warning("simulation %s after %.3f s at crank angle %.1f deg", STATUS_NAMES[status], hist[-1, 0],
+        logger.warning("simulation %s after %.3f s at crank angle %.1f deg", STATUS_NAMES[status], hist[-1, REC_T],
                        math.degrees(theta[-1]))
-    return SimulationResult(time_s=hist[:, 0].copy(), state=state, history=history, last_revolution=last,
+    return SimulationResult(time_s=hist[:, REC_T].copy(), state=state, history=history, last_revolution=last,
                             cadence_rpm_per_revolution=cad, mean_power_W_per_revolution=powr,
                             status=STATUS_NAMES[status], wall_time_s=time.perf_counter() - t0)
 

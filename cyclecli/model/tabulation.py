@@ -42,7 +42,9 @@ from cyclecli.model.kinematics import initial_guess
 from cyclecli.model.layout import (
     N_MUS_LEG,
     N_POINTS,
+    N_Q,
     NV,
+    QD0,
     SC_SCALE,
     TG_DPHI,
     TG_DTHETA,
@@ -183,8 +185,8 @@ def node_values(thetas, phis, geo, txt, tyt, com, mass, inertia, hcodes, coefs, 
                             jac[1, p, c, k] = 0.0
                 # the same argument types as in the right-hand side: one compiled specialisation
                 bias = vec[VEC_BIAS]
-                mass_and_bias(y[3:6], mass, inertia, zero, 1.0 if r == 0 else zero, tau, jz, zdd_c, jac, acc_c, pos,
-                              mm, bias)
+                mass_and_bias(y[QD0:QD0 + N_Q], mass, inertia, zero, 1.0 if r == 0 else zero, tau, jz, zdd_c, jac,
+                              acc_c, pos, mm, bias)
                 b[r, 0] = bias[0]
                 b[r, 1] = bias[2]
             if not ok:

@@ -47,6 +47,7 @@ import numpy as np
 
 from cyclecli.conventions import EXCITATION_GROUPS
 from cyclecli.model.energetics import STEADY_STATE_TOLERANCE
+from cyclecli.model.layout import N_GROUPS, N_PARAMS, P_MAGNITUDE, P_OFFSET, P_ONSET, PARAMETER_FIELDS
 from cyclecli.optimize.criteria import (
     DEFAULT_EMG_WEIGHT_READING,
     Criterion,
@@ -58,8 +59,6 @@ from cyclecli.optimize.criteria import (
 
 logger = logging.getLogger(__name__)
 
-N_GROUPS = len(EXCITATION_GROUPS)
-N_PARAMS = 3 * N_GROUPS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,8 +143,8 @@ class ProblemSettings:
                 raise ValueError("emg_window_sd > 0 needs the EMG timing of the targets")
             k = self.emg_window_sd
             mask = targets.emg_mask
-            for off, mean, sd in ((0, targets.emg_onset_deg, targets.emg_onset_sd_deg),
-                                  (N_GROUPS, targets.emg_offset_deg, targets.emg_offset_sd_deg)):
+            for off, mean, sd in ((P_ONSET, targets.emg_onset_deg, targets.emg_onset_sd_deg),
+                                  (P_OFFSET, targets.emg_offset_deg, targets.emg_offset_sd_deg)):
                 half = np.minimum(k * sd[mask], 180.0)
                 lo[off:off + N_GROUPS][mask] = mean[mask] - half
                 hi[off:off + N_GROUPS][mask] = mean[mask] + half
@@ -153,15 +152,16 @@ class ProblemSettings:
 
 
 def parameter_names():
-    """Names of the 27 parameters: ``GMAX.onset_deg``, ..., ``TA.magnitude``."""
-    return ([f"{g}.onset_deg" for g in EXCITATION_GROUPS] + [f"{g}.offset_deg" for g in EXCITATION_GROUPS]
-            + [f"{g}.magnitude" for g in EXCITATION_GROUPS])
+    """Names of the 27 parameters (layout :mod:`cyclecli.model.layout`): ``PSOAS.onset_deg``, ...,
+    ``TA.magnitude``.
+    """
+    return [f"{g}.{field}" for field in PARAMETER_FIELDS for g in EXCITATION_GROUPS]
 
 
 def to_model_vector(X, /):
     """Wrap the onsets and offsets of full vectors to [0, 360) deg; shape (m, 27) or (27,) preserved."""
     X = np.array(X, dtype=float)
-    X[..., :2 * N_GROUPS] = np.mod(X[..., :2 * N_GROUPS], 360.0)
+    X[..., P_ONSET:P_MAGNITUDE] = np.mod(X[..., P_ONSET:P_MAGNITUDE], 360.0)
     return X
 
 
