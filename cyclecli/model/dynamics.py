@@ -39,7 +39,7 @@ import numba
 import numpy as np
 
 from cyclecli.model.kinematics import initial_guess, legs_state_at
-from cyclecli.model.layout import FEMUR_COM, FOOT_COM, N_POINTS, PEDAL, PEDAL_Q, TIBIA_COM
+from cyclecli.model.layout import FEMUR_COM, FOOT_COM, N_POINTS, PEDAL, PEDAL_Q, Q_PHI_L, Q_PHI_R, Q_THETA, TIBIA_COM
 
 LOOP_TOLERANCE_M = 1e-9
 """Largest accepted loop residual (m)."""
@@ -88,8 +88,8 @@ class Workspace:
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def legs_kinematics(q, qd, geo, tx_table, ty_table, com_local, z, zd, zdd_c, jz, pos, jac, acc_c):
     """Solve both loops and fill the kinematic work arrays; returns the largest loop residual (m)."""
-    return legs_kinematics_q(q[0], q[1], q[2], qd[0], qd[1], qd[2], geo, tx_table, ty_table, com_local, z, zd,
-                             zdd_c, jz, pos, jac, acc_c)
+    return legs_kinematics_q(q[Q_THETA], q[Q_PHI_L], q[Q_PHI_R], qd[Q_THETA], qd[Q_PHI_L], qd[Q_PHI_R], geo,
+                             tx_table, ty_table, com_local, z, zd, zdd_c, jz, pos, jac, acc_c)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -136,15 +136,16 @@ def mass_and_bias(qd, mass, inertia, crank_inertia, gravity, tau, jz, zdd_c, jac
     mm : ndarray, shape (3, 3)
         Output mass matrix.
     bias : ndarray, shape (3,)
-        Output: ``V + G + D F + T`` without the crank-load torque (add it to ``bias[0]``).
+        Output: ``V + G + D F + T`` without the crank-load torque (add it to ``bias[Q_THETA]``).
     """
     for i in range(3):
         bias[i] = 0.0
         for j in range(3):
             mm[i, j] = 0.0
-    mm[0, 0] = crank_inertia
+    mm[Q_THETA, Q_THETA] = crank_inertia
     for leg in range(2):
-        leg_mass_and_bias_into(leg, 2 if leg == 0 else 1, mass, inertia, gravity, tau, jz, zdd_c, jac, acc_c, mm, bias)
+        leg_mass_and_bias_into(leg, Q_PHI_R if leg == 0 else Q_PHI_L, mass, inertia, gravity, tau, jz, zdd_c, jac,
+                               acc_c, mm, bias)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -156,7 +157,7 @@ def leg_mass_and_bias_into(leg, ip, mass, inertia, gravity, tau, jz, zdd_c, jac,
     """
     # generalised joint torques -> q
     for i in range(3):
-        bias[0] += jz[leg, i, 0] * tau[leg, i]
+        bias[Q_THETA] += jz[leg, i, 0] * tau[leg, i]
         bias[ip] += jz[leg, i, 1] * tau[leg, i]
     for s in range(3):
         row = _SEG_POINTS[s]
@@ -186,33 +187,33 @@ def leg_mass_and_bias_into(leg, ip, mass, inertia, gravity, tau, jz, zdd_c, jac,
         m = mass[s]
         ii = inertia[s]
         gy = ac_y + gravity
-        bias[0] -= m * (jtx * ac_x + jty * gy) + ii * w_t * alpha_c
+        bias[Q_THETA] -= m * (jtx * ac_x + jty * gy) + ii * w_t * alpha_c
         bias[ip] -= m * (jpx * ac_x + jpy * gy) + ii * w_p * alpha_c
         mtt = m * (jtx * jtx + jty * jty) + ii * w_t * w_t
         mtp = m * (jtx * jpx + jty * jpy) + ii * w_t * w_p
         mpp = m * (jpx * jpx + jpy * jpy) + ii * w_p * w_p
-        mm[0, 0] += mtt
-        mm[0, ip] += mtp
-        mm[ip, 0] += mtp
+        mm[Q_THETA, Q_THETA] += mtt
+        mm[Q_THETA, ip] += mtp
+        mm[ip, Q_THETA] += mtp
         mm[ip, ip] += mpp
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def mechanical_energy(qd, mass, inertia, crank_inertia, gravity, jz, jac, pos):
     """Kinetic and potential energy (J) after :func:`legs_kinematics`; potential zero at the crank centre."""
-    kin = 0.5 * crank_inertia * qd[0] * qd[0]
+    kin = 0.5 * crank_inertia * qd[Q_THETA] * qd[Q_THETA]
     pot = 0.0
     for leg in range(2):
-        ip = 2 if leg == 0 else 1
+        ip = Q_PHI_R if leg == 0 else Q_PHI_L
         for s in range(3):
             row = _SEG_POINTS[s]
             v = np.zeros(2)
             for c in range(2):
                 for i in range(3):
-                    v[c] += jac[leg, row, c, i] * (jz[leg, i, 0] * qd[0] + jz[leg, i, 1] * qd[ip])
+                    v[c] += jac[leg, row, c, i] * (jz[leg, i, 0] * qd[Q_THETA] + jz[leg, i, 1] * qd[ip])
             w = 0.0
             for i in range(3):
-                w += _SEG_ANG[s][i] * (jz[leg, i, 0] * qd[0] + jz[leg, i, 1] * qd[ip])
+                w += _SEG_ANG[s][i] * (jz[leg, i, 0] * qd[Q_THETA] + jz[leg, i, 1] * qd[ip])
             kin += 0.5 * mass[s] * (v[0] * v[0] + v[1] * v[1]) + 0.5 * inertia[s] * w * w
             pot += mass[s] * gravity * pos[leg, row, 1]
     return kin, pot
@@ -259,11 +260,11 @@ def pedal_force(leg, qdd, mass, inertia, gravity, tau, jz, zdd_c, jac, acc_c):
     The system is consistent (``-F`` is the loop's constraint force); it is solved in the least-squares
     sense, ``F = (J_P J_P^T)^-1 J_P (tau - lhs)``.
     """
-    ip = 2 if leg == 0 else 1
+    ip = Q_PHI_R if leg == 0 else Q_PHI_L
     # scalars, no arrays: this is called from the step loop, which is compiled without the allocating runtime
-    zdd0 = jz[leg, 0, 0] * qdd[0] + jz[leg, 0, 1] * qdd[ip] + zdd_c[leg, 0]
-    zdd1 = jz[leg, 1, 0] * qdd[0] + jz[leg, 1, 1] * qdd[ip] + zdd_c[leg, 1]
-    zdd2 = jz[leg, 2, 0] * qdd[0] + jz[leg, 2, 1] * qdd[ip] + zdd_c[leg, 2]
+    zdd0 = jz[leg, 0, 0] * qdd[Q_THETA] + jz[leg, 0, 1] * qdd[ip] + zdd_c[leg, 0]
+    zdd1 = jz[leg, 1, 0] * qdd[Q_THETA] + jz[leg, 1, 1] * qdd[ip] + zdd_c[leg, 1]
+    zdd2 = jz[leg, 2, 0] * qdd[Q_THETA] + jz[leg, 2, 1] * qdd[ip] + zdd_c[leg, 2]
     e0 = tau[leg, 0]
     e1 = tau[leg, 1]
     e2 = tau[leg, 2]

@@ -120,14 +120,15 @@ def passive_joint_torques(z, zd, sc, /) -> np.ndarray:
     z, zd : ndarray, shape (..., 3)
         Joint angles (hip flexion, knee flexion, ankle dorsiflexion; rad) and rates (rad/s).
     sc : ndarray
-        Scalar parameters of :class:`cyclecli.model.simulate.CompiledModel` (layout ``SC``).
+        Scalar parameters of :class:`cyclecli.model.simulate.CompiledModel` (layout ``SC``,
+        :mod:`cyclecli.model.layout`).
 
     Returns
     -------
     ndarray, shape (..., 3)
         N m along (hip flexion, knee flexion, ankle dorsiflexion), the same law as ``_rhs``.
     """
-    from cyclecli.model.simulate import SC
+    from cyclecli.model.layout import SC
 
     z = np.asarray(z, dtype=float)
     zd = np.asarray(zd, dtype=float)

@@ -115,9 +115,9 @@ def record_row(row, t, y, full, mdl, wk, res):
         row[REC_FORCE + 2 * leg] = fx
         row[REC_FORCE + 1 + 2 * leg] = fy
     # right leg points: pos, vel, acc of hip, knee, ankle, pedal
-    zdd0 = jz[0, 0, 0] * qdd[0] + jz[0, 0, 1] * qdd[2] + zdd_c[0, 0]
-    zdd1 = jz[0, 1, 0] * qdd[0] + jz[0, 1, 1] * qdd[2] + zdd_c[0, 1]
-    zdd2 = jz[0, 2, 0] * qdd[0] + jz[0, 2, 1] * qdd[2] + zdd_c[0, 2]
+    zdd0 = jz[0, 0, 0] * qdd[Q_THETA] + jz[0, 0, 1] * qdd[Q_PHI_R] + zdd_c[0, 0]
+    zdd1 = jz[0, 1, 0] * qdd[Q_THETA] + jz[0, 1, 1] * qdd[Q_PHI_R] + zdd_c[0, 1]
+    zdd2 = jz[0, 2, 0] * qdd[Q_THETA] + jz[0, 2, 1] * qdd[Q_PHI_R] + zdd_c[0, 2]
     pts = (HIP, KNEE, ANKLE, PEDAL)
     for k in range(4):
         p = pts[k]

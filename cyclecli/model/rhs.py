@@ -268,8 +268,8 @@ def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
     else:
         mass_and_bias(qd, mass, inertia, sc[SC_CRANK_INERTIA], sc[SC_GRAVITY], tau, jz, zdd_c, jac, acc_c, pos, mm,
                       bias)
-    bias[0] += crank_load_torque(qd[0], int(sc[SC_LOAD_MODE]), sc[SC_POWER], sc[SC_OMEGA_REF], sc[SC_OMEGA_MIN],
-                                 sc[SC_BEARING])
+    bias[Q_THETA] += crank_load_torque(qd[Q_THETA], int(sc[SC_LOAD_MODE]), sc[SC_POWER], sc[SC_OMEGA_REF],
+                                       sc[SC_OMEGA_MIN], sc[SC_BEARING])
     solve3(mm, bias, qdd)
     for i in range(N_Q):
         dy[i] = qd[i]

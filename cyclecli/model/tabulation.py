@@ -44,6 +44,9 @@ from cyclecli.model.layout import (
     N_POINTS,
     N_Q,
     NV,
+    Q_PHI_L,
+    Q_PHI_R,
+    Q_THETA,
     QD0,
     SC_SCALE,
     TG_DPHI,
@@ -339,19 +342,19 @@ def tabulated_mass_and_bias(tv, qd, crank_inertia, gravity, tau, jz, mm, bias):
         bias[i] = 0.0
         for j in range(3):
             mm[i, j] = 0.0
-    mm[0, 0] = crank_inertia
-    td = qd[0]
+    mm[Q_THETA, Q_THETA] = crank_inertia
+    td = qd[Q_THETA]
     for leg in range(2):
-        ip = 2 if leg == 0 else 1
+        ip = Q_PHI_R if leg == 0 else Q_PHI_L
         pd = qd[ip]
         for i in range(3):
-            bias[0] += jz[leg, i, 0] * tau[leg, i]
+            bias[Q_THETA] += jz[leg, i, 0] * tau[leg, i]
             bias[ip] += jz[leg, i, 1] * tau[leg, i]
-        mm[0, 0] += tv[leg, TV_M]
-        mm[0, ip] += tv[leg, TV_M + 1]
-        mm[ip, 0] += tv[leg, TV_M + 1]
+        mm[Q_THETA, Q_THETA] += tv[leg, TV_M]
+        mm[Q_THETA, ip] += tv[leg, TV_M + 1]
+        mm[ip, Q_THETA] += tv[leg, TV_M + 1]
         mm[ip, ip] += tv[leg, TV_M + 2]
-        bias[0] += (tv[leg, TV_BV] * td * td + tv[leg, TV_BV + 1] * td * pd + tv[leg, TV_BV + 2] * pd * pd
+        bias[Q_THETA] += (tv[leg, TV_BV] * td * td + tv[leg, TV_BV + 1] * td * pd + tv[leg, TV_BV + 2] * pd * pd
                     + gravity * tv[leg, TV_G])
         bias[ip] += (tv[leg, TV_BV + 3] * td * td + tv[leg, TV_BV + 4] * td * pd + tv[leg, TV_BV + 5] * pd * pd
                      + gravity * tv[leg, TV_G + 1])
