@@ -60,7 +60,12 @@ from cyclecli.model.rhs import (
     rhs_into,
 )
 
-METHOD_CODES = {"ros2": 0, "etdrk4": 2}
+ETD_C, ETD_E, ETD_E2, ETD_Q, ETD_F1, ETD_F2, ETD_F3, ETD_YA, N_ETD_ROWS = range(9)
+"""Rows of the ETDRK4 work array ``etd`` (N_ETD_ROWS, 66): linear coefficient c, ``e^(hc)``, ``e^(hc/2)``, Q,
+the three weights F1..F3 and the stage state y_a (:func:`_etdrk4_step`)."""
+
+METHOD_ROS2, METHOD_ETDRK4 = 0, 2
+METHOD_CODES = {"ros2": METHOD_ROS2, "etdrk4": METHOD_ETDRK4}
 """Codes of the experimental methods (the ``method`` argument of :func:`integrate`)."""
 
 
@@ -82,7 +87,7 @@ def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from,
     k4 = np.empty(n)
     ytmp = np.empty(n)
     w = np.ones(n)
-    etd = np.empty((8, n))
+    etd = np.empty((N_ETD_ROWS, n))
     clamp = np.empty(2)
     return _integrate_steps(y, (f0, f1, k1, k3, k4, ytmp, w, etd), clamp, wk, exc, edges, method, h, theta_end,
                             t_max, hist, full, rec_from, mdl)
@@ -133,12 +138,12 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, mdl, wk):
     for i in range(n):
         if i < FIBER0:
             c = 0.0
-            etd[1, i] = 1.0
-            etd[2, i] = 1.0
-            etd[3, i] = 0.5 * hs
-            etd[4, i] = h6
-            etd[5, i] = h6
-            etd[6, i] = h6
+            etd[ETD_E, i] = 1.0
+            etd[ETD_E2, i] = 1.0
+            etd[ETD_Q, i] = 0.5 * hs
+            etd[ETD_F1, i] = h6
+            etd[ETD_F2, i] = h6
+            etd[ETD_F3, i] = h6
         else:
             if i < ACT0:
                 c = mus[MUS_DVDL, i - FIBER0]
@@ -148,28 +153,28 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, mdl, wk):
             zz = c * hs
             e, p1, p2, p3 = phi_functions(zz)
             e2, q1, _, _ = phi_functions(0.5 * zz)
-            etd[1, i] = e
-            etd[2, i] = e2
-            etd[3, i] = 0.5 * hs * q1
-            etd[4, i] = hs * (p1 - 3.0 * p2 + 4.0 * p3)
-            etd[5, i] = hs * (p2 - 2.0 * p3)
-            etd[6, i] = hs * (4.0 * p3 - p2)
-        etd[0, i] = c
+            etd[ETD_E, i] = e
+            etd[ETD_E2, i] = e2
+            etd[ETD_Q, i] = 0.5 * hs * q1
+            etd[ETD_F1, i] = hs * (p1 - 3.0 * p2 + 4.0 * p3)
+            etd[ETD_F2, i] = hs * (p2 - 2.0 * p3)
+            etd[ETD_F3, i] = hs * (4.0 * p3 - p2)
+        etd[ETD_C, i] = c
         f0[i] -= c * y[i]  # N(y_n)
-        etd[7, i] = etd[2, i] * y[i] + etd[3, i] * f0[i]  # y_a
-    rhs_into(etd[7], f1, False, False, exc, clamp, mdl, wk)
+        etd[ETD_YA, i] = etd[ETD_E2, i] * y[i] + etd[ETD_Q, i] * f0[i]  # y_a
+    rhs_into(etd[ETD_YA], f1, False, False, exc, clamp, mdl, wk)
     for i in range(n):
-        f1[i] -= etd[0, i] * etd[7, i]  # N(y_a)
-        yb[i] = etd[2, i] * y[i] + etd[3, i] * f1[i]
+        f1[i] -= etd[ETD_C, i] * etd[ETD_YA, i]  # N(y_a)
+        yb[i] = etd[ETD_E2, i] * y[i] + etd[ETD_Q, i] * f1[i]
     rhs_into(yb, k3, False, False, exc, clamp, mdl, wk)
     for i in range(n):
-        k3[i] -= etd[0, i] * yb[i]  # N(y_b)
-        yc[i] = etd[2, i] * etd[7, i] + etd[3, i] * (2.0 * k3[i] - f0[i])
+        k3[i] -= etd[ETD_C, i] * yb[i]  # N(y_b)
+        yc[i] = etd[ETD_E2, i] * etd[ETD_YA, i] + etd[ETD_Q, i] * (2.0 * k3[i] - f0[i])
     rhs_into(yc, k4, False, False, exc, clamp, mdl, wk)
     for i in range(n):
-        k4[i] -= etd[0, i] * yc[i]  # N(y_c)
-        y[i] = (etd[1, i] * y[i] + etd[4, i] * f0[i] + 2.0 * etd[5, i] * (f1[i] + k3[i])
-                + etd[6, i] * k4[i])
+        k4[i] -= etd[ETD_C, i] * yc[i]  # N(y_c)
+        y[i] = (etd[ETD_E, i] * y[i] + etd[ETD_F1, i] * f0[i] + 2.0 * etd[ETD_F2, i] * (f1[i] + k3[i])
+                + etd[ETD_F3, i] * k4[i])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -204,7 +209,7 @@ def _integrate_steps(y, stages, clamp, wk, exc, edges, method, h, theta_end, t_m
             status = STATUS_STALLED
             break
         hs = edge_step(h, y[Q_THETA], y[QD0], wk[W_VEC][VEC_QDD, 0], clamp, n_edges)
-        if method == 0:
+        if method == METHOD_ROS2:
             # ROS2 with W = I - gamma h diag(J): fibre lengths from the muscle kernel, activations -k (NH98 eq. 2)
             for i in range(FIBER0, FIBER0 + N_MUS):
                 w[i] = 1.0 / (1.0 - gamma * hs * mus[MUS_DVDL, i - FIBER0])

@@ -18,7 +18,7 @@ import math
 import numba
 import numpy as np
 
-from cyclecli.model.layout import FIBER0, N_MUS, N_STATE, Q_THETA, QD0, SC, VEC_QDD
+from cyclecli.model.layout import CLAMP_HI, CLAMP_LO, FIBER0, N_MUS, N_STATE, Q_THETA, QD0, SC, VEC_QDD
 from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
 from cyclecli.model.record import kinematics_for_record, record_row
 from cyclecli.model.rhs import (
@@ -45,6 +45,9 @@ MAX_PEDAL_SPEED_RAD_S = 150.0
 MAX_ANKLE_ANGLE_RAD = math.radians(80.0)
 """Ankle angle beyond which a run is declared failed (the foot has turned over the pedal)."""
 
+STAGE_K1, STAGE_Y, N_STAGE_ROWS = 0, 4, 5
+"""Rows of the RK4 stage array: ``k1 .. k4`` from ``STAGE_K1``, the stage state at ``STAGE_Y``."""
+
 FIXED_STEP_METHODS = ("rk4", "ros2", "etdrk4")
 """Fixed-step integrators; all but rk4 are experimental (:mod:`cyclecli.model.experimental`)."""
 
@@ -61,8 +64,8 @@ def block_window(theta, edges, clamp):
     """Write into ``clamp`` the excitation edges (absolute crank angles) before and after ``theta``."""
     n_edges = edges.shape[0]
     if n_edges == 0:
-        clamp[0] = -np.inf
-        clamp[1] = np.inf
+        clamp[CLAMP_LO] = -np.inf
+        clamp[CLAMP_HI] = np.inf
         return
     two_pi = 2.0 * math.pi
     base = two_pi * math.floor(theta / two_pi)
@@ -72,8 +75,8 @@ def block_window(theta, edges, clamp):
         j += 1
     e_next = edges[j] if j < n_edges else edges[0] + two_pi
     e_prev = edges[j - 1] if j > 0 else edges[n_edges - 1] - two_pi
-    clamp[0] = base + e_prev
-    clamp[1] = base + e_next
+    clamp[CLAMP_LO] = base + e_prev
+    clamp[CLAMP_HI] = base + e_next
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -93,12 +96,12 @@ def state_status(res, y, wk):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def edge_step(h, theta, omega, alpha, clamp, n_edges):
-    """The step: ``h``, shortened to end on the next excitation edge ``clamp[1]`` if it comes within the step
+    """The step: ``h``, shortened to end on the next excitation edge ``clamp[CLAMP_HI]`` if it comes within the step
     (predicted from the crank speed ``omega`` and acceleration ``alpha``).
     """
     if n_edges == 0:
         return h
-    dth = clamp[1] - theta
+    dth = clamp[CLAMP_HI] - theta
     if omega > 0.0 and omega * h + 0.5 * alpha * h * h > dth:
         disc = omega * omega + 2.0 * alpha * dth
         hs = 2.0 * dth / (omega + math.sqrt(disc)) if disc > 0.0 else dth / omega
@@ -129,8 +132,8 @@ def integrate_steps(y, stages, clamp, wk, exc, edges, h, theta_end, t_max, hist,
     # initial_state compiled
     yes = n_max > 0
     no = not yes
-    f0 = stages[0]
-    ytmp = stages[4]
+    f0 = stages[STAGE_K1]
+    ytmp = stages[STAGE_Y]
     while True:
         block_window(y[Q_THETA], edges, clamp)
         res = rhs_into(y, f0, no, yes, exc, clamp, mdl, wk)
@@ -150,13 +153,13 @@ def integrate_steps(y, stages, clamp, wk, exc, edges, h, theta_end, t_max, hist,
         # classical RK4: stage s (1..3) evaluates at y + c_s hs k_s-1, c = (1/2, 1/2, 1)
         for s in range(1, 4):
             c = hs if s == 3 else 0.5 * hs
-            prev = stages[s - 1]
+            prev = stages[STAGE_K1 + s - 1]
             for i in range(n):
                 ytmp[i] = y[i] + c * prev[i]
-            rhs_into(ytmp, stages[s], no, no, exc, clamp, mdl, wk)
-        k2 = stages[1]
-        k3 = stages[2]
-        k4 = stages[3]
+            rhs_into(ytmp, stages[STAGE_K1 + s], no, no, exc, clamp, mdl, wk)
+        k2 = stages[STAGE_K1 + 1]
+        k3 = stages[STAGE_K1 + 2]
+        k4 = stages[STAGE_K1 + 3]
         for i in range(n):
             y[i] += hs / 6.0 * (f0[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         project_onto_hard_stop(N_MUS, y, FIBER0, mdl[M_MP], mdl[M_CP])
@@ -195,7 +198,7 @@ def integrate(y0, exc, edges, h, theta_end, t_max, hist, full, rec_from, mdl):
     initial_guesses(y0, mdl[M_GEO], mdl[M_TXT], mdl[M_TYT], wk[W_Z])
     n = y0.shape[0]
     y = np.array(y0, dtype=np.float64)
-    stages = np.empty((5, n))  # rows: k1 .. k4, stage state
+    stages = np.empty((N_STAGE_ROWS, n))  # rows STAGE_K1 .. STAGE_K1 + 3: k1 .. k4; STAGE_Y: stage state
     clamp = np.empty(2)
     return integrate_steps(y, stages, clamp, wk, exc, edges, h, theta_end, t_max, hist, full, rec_from, mdl)
 

@@ -156,6 +156,10 @@ TG_N_THETA, TG_DTHETA, TG_PHI0, TG_DPHI, TG_N_PHI = range(5)
 # work arrays of the right-hand side
 # ----------------------------------------------------------------------------------------------------------
 
+CLAMP_LO, CLAMP_HI = 0, 1
+"""Entries of the excitation window ``clamp`` (2,): the excitation edges (absolute crank angles, rad) before and
+after the current step; ``(-inf, inf)`` for no window."""
+
 MUS_LMT, MUS_VMT, MUS_FORCE, MUS_VM, MUS_U, MUS_DVDL, MUS_DVDLMT = range(7)
 """Rows of the muscle work array ``mus`` (9, 30): musculotendon length and velocity, tendon force, fibre
 velocity, excitation, ``d v_M / d l_M``, ``d v_M / d l_MT`` (two spare rows)."""

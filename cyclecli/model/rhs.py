@@ -36,6 +36,8 @@ from cyclecli.model.excitation import excitations_at
 from cyclecli.model.kinematics import initial_guess
 from cyclecli.model.layout import (
     ACT0,
+    CLAMP_HI,
+    CLAMP_LO,
     EXC_MAGNITUDE,
     EXC_OFFSET,
     EXC_ONSET,
@@ -169,11 +171,12 @@ def passive_torques_into(sc, z, zd, tau):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, sc, hcodes, coefs, mp, cp, gidx, z, zd, mus, ma,
-                  tau, tau_mus, tv):
-    """Musculotendon part of the right-hand side: fibre and activation rates into ``dy``, the muscle joint
-    torques into ``tau_mus`` and added to ``tau``.
+def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
+    """Musculotendon part of :func:`rhs_into`: fibre and activation rates into ``dy``, the muscle joint torques
+    into ``tau_mus`` and added to ``tau`` (work bundle ``wk``, after the kinematics).
     """
+    sc, hcodes, coefs, mp, cp, gidx = mdl[M_SC], mdl[M_HCODES], mdl[M_COEFS], mdl[M_MP], mdl[M_CP], mdl[M_GIDX]
+    z, zd, mus, ma, tau, tau_mus, tv = wk[W_Z], wk[W_ZD], wk[W_MUS], wk[W_MA], wk[W_TAU], wk[W_TAU_MUS], wk[W_TV]
     # no array views below (each costs an atomic reference count increment and decrement)
     for leg in range(2):
         o = leg * N_MUS_LEG
@@ -211,9 +214,9 @@ def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, sc, hcodes, coefs, 
     # the fixed-step integrators keep each step within one block (clamp finite, sharp blocks): u is then
     # constant over the step and computed at its first evaluation only, mid-block, never on an edge, where
     # rounding of the angle (and of theta + pi for the left leg) could select the neighbouring block
-    in_block = clamp[0] > -1e300 and sc[SC_RAMP_RAD] <= 0.0
+    in_block = clamp[CLAMP_LO] > -1e300 and sc[SC_RAMP_RAD] <= 0.0
     if fresh_u or not in_block:
-        th_u = 0.5 * (clamp[0] + clamp[1]) if in_block else y[Q_THETA]
+        th_u = 0.5 * (clamp[CLAMP_LO] + clamp[CLAMP_HI]) if in_block else y[Q_THETA]
         excitations_at(th_u, exc[EXC_ONSET], exc[EXC_OFFSET], exc[EXC_MAGNITUDE], gidx, mus[MUS_U],
                        sc[SC_RAMP_RAD])
     for i in range(N_MUS):
@@ -230,7 +233,7 @@ def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
     otherwise those of the previous call are reused when the crank angle is clamped to one block (the later
     stages of a fixed step).
 
-    The excitations are evaluated at the crank angle clamped to ``[clamp[0], clamp[1]]``: the fixed-step
+    The excitations are evaluated at the crank angle clamped to ``[clamp[CLAMP_LO], clamp[CLAMP_HI]]``: the fixed-step
     integrators keep each step between two excitation edges and clamp so that no stage sees the next block.
 
     With a table (``tgrid`` not empty) the leg geometry is interpolated (:mod:`~cyclecli.model.tabulation`);
@@ -253,8 +256,7 @@ def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
             tau_mus[leg, j] = 0.0
     passive_torques_into(sc, z, zd, tau)
     if sc[SC_MUSCLES_ON] > 0.5:
-        _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, sc, hcodes, coefs, mp, cp, gidx, z, zd, mus, ma,
-                      tau, tau_mus, tv)
+        _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk)
     else:
         for i in range(2 * N_MUS):
             dy[FIBER0 + i] = 0.0
