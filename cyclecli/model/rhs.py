@@ -162,7 +162,7 @@ def passive_torques_into(sc, z, zd, tau):
             tau[leg, 2] -= sc[SC_ANKLE_K] * d * d
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def leg_kinematics_into(y, mdl, wk):
     """Joint angles, rates and loop Jacobians of both legs (tabulated, or exact with the point kinematics), the
     muscle joint torques zeroed and the passive joint torques into ``tau``. Returns ``(residual_m, tabbed)``.
@@ -184,7 +184,7 @@ def leg_kinematics_into(y, mdl, wk):
     return res, tabbed
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def muscle_geometry_into(tabbed, mdl, wk):
     """Musculotendon lengths ``mus[MUS_LMT]``, moment arms ``ma`` and musculotendon velocities ``mus[MUS_VMT]``
     of both legs (tabulated or from the polynomials), after :func:`leg_kinematics_into`.
@@ -207,7 +207,7 @@ def muscle_geometry_into(tabbed, mdl, wk):
                                     + ma[leg, m, 2] * zd[leg, 2])
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def muscle_torques_and_rates_into(y, dy, fresh_u, exc, clamp, mdl, wk):
     """From the tendon forces ``mus[MUS_FORCE]`` and fibre velocities ``mus[MUS_VM]``: the muscle joint torques
     into ``tau_mus`` (added to ``tau``), the excitations (block window ``clamp``) and the fibre and activation
@@ -236,7 +236,7 @@ def muscle_torques_and_rates_into(y, dy, fresh_u, exc, clamp, mdl, wk):
         dy[FIBER0 + i] = mus[MUS_VM, i]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def muscles_off_into(dy, wk):
     """The passive model (``sc[SC_MUSCLES_ON] = 0``): no fibre or activation rates, no muscle forces."""
     mus = wk[W_MUS]
@@ -247,7 +247,7 @@ def muscles_off_into(dy, wk):
         mus[MUS_DVDL, i] = 0.0
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def equations_of_motion_into(y, dy, tabbed, mdl, wk):
     """``q''`` from the equations of motion (NH98 eq. 3) with the joint torques in ``tau`` and the crank load,
     into ``vec[VEC_QDD]`` and ``dy[:6]``.
