@@ -32,6 +32,10 @@ def test_state_slices_tile_the_state_vector():
 def test_named_indices_match_the_name_tables():
     assert [LY.SC[n] for n in LY.SC_FIELDS] == list(range(LY.N_SC))
     assert (LY.SC_TAU_ACT, LY.SC_RAMP_RAD, LY.SC_ANKLE_K) == (LY.SC["tau_act"], LY.SC["ramp_rad"], LY.SC["ankle_k"])
+    # the kernels index the joint damping, springs and rest angles as consecutive hip, knee, ankle entries
+    assert LY.SC_FIELDS[LY.SC_DAMP_HIP:LY.SC_DAMP_HIP + 3] == ("damp_hip", "damp_knee", "damp_ankle")
+    assert LY.SC_FIELDS[LY.SC_K0:LY.SC_K0 + 3] == ("k_hip", "k_knee", "k_ankle")
+    assert LY.SC_FIELDS[LY.SC_Z00:LY.SC_Z00 + 3] == ("z0_hip", "z0_knee", "z0_ankle")
     assert LY.REC_CORE[LY.REC_JOINT:LY.REC_JOINT + 3] == ["hip_R", "knee_R", "ankle_R"]
     assert LY.REC_CORE[LY.REC_FORCE:LY.REC_FORCE + 4] == ["fx_R", "fy_R", "fx_L", "fy_L"]
     assert LY.REC_CORE[LY.REC_ACC + 6:LY.REC_ACC + 8] == ["pedal_acc_x", "pedal_acc_y"]

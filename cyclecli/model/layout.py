@@ -97,16 +97,21 @@ for the energy test."""
 SC = {k: i for i, k in enumerate(SC_FIELDS)}
 """Name -> index in ``sc``."""
 N_SC = len(SC_FIELDS)
-(SC_CRANK_INERTIA, SC_GRAVITY, SC_DAMP_HIP, SC_DAMP_KNEE, SC_DAMP_ANKLE, SC_BEARING, SC_LOAD_MODE, SC_POWER,
- SC_OMEGA_REF, SC_OMEGA_MIN, SC_TAU_ACT, SC_TAU_DEACT, SC_MUSCLES_ON, SC_SCALE, SC_RAMP_RAD, SC_K_HIP, SC_K_KNEE,
- SC_K_ANKLE, SC_Z0_HIP, SC_Z0_KNEE, SC_Z0_ANKLE, SC_KNEE_EXT_LIMIT, SC_KNEE_EXT_K, SC_ANKLE_MIN, SC_ANKLE_MAX,
- SC_ANKLE_K) = range(N_SC)
-SC_DAMP0 = SC_DAMP_HIP
-"""``sc[SC_DAMP0 + j]``: damping of joint j (hip, knee, ankle)."""
-SC_K0 = SC_K_HIP
-"""``sc[SC_K0 + j]``: linear spring stiffness of joint j."""
-SC_Z00 = SC_Z0_HIP
+SC_CRANK_INERTIA = SC["crank_inertia"]
+SC_GRAVITY = SC["gravity"]
+SC_DAMP_HIP, SC_DAMP_KNEE, SC_DAMP_ANKLE = SC["damp_hip"], SC["damp_knee"], SC["damp_ankle"]
+SC_BEARING = SC["bearing"]
+SC_LOAD_MODE, SC_POWER, SC_OMEGA_REF, SC_OMEGA_MIN = SC["load_mode"], SC["power"], SC["omega_ref"], SC["omega_min"]
+SC_TAU_ACT, SC_TAU_DEACT = SC["tau_act"], SC["tau_deact"]
+SC_MUSCLES_ON = SC["muscles_on"]
+SC_SCALE = SC["scale"]
+SC_RAMP_RAD = SC["ramp_rad"]
+SC_K0 = SC["k_hip"]
+"""``sc[SC_K0 + j]``: linear spring stiffness of joint j (hip, knee, ankle)."""
+SC_Z00 = SC["z0_hip"]
 """``sc[SC_Z00 + j]``: rest angle of the linear spring of joint j."""
+SC_KNEE_EXT_LIMIT, SC_KNEE_EXT_K = SC["knee_ext_limit"], SC["knee_ext_k"]
+SC_ANKLE_MIN, SC_ANKLE_MAX, SC_ANKLE_K = SC["ankle_min"], SC["ankle_max"], SC["ankle_k"]
 
 # ----------------------------------------------------------------------------------------------------------
 # skeleton geometry vector geo and the point arrays

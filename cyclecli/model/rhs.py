@@ -98,10 +98,12 @@ NO_GRID = np.zeros(0)
 NO_CLAMP = np.array([-np.inf, np.inf])
 """Excitation window of a variable-step integrator: no clamping, excitations at the current crank angle."""
 
-# model bundle members (the order of CompiledModel.bundle)
 M_GEO, M_TXT, M_TYT, M_COM, M_MASS, M_INERTIA, M_SC, M_HCODES, M_COEFS, M_MP, M_CP, M_GIDX, M_TAB, M_TGRID = range(14)
-# work bundle members (the order of new_work)
-W_Z, W_ZD, W_ZDD_C, W_JZ, W_POS, W_JAC, W_ACC_C, W_MUS, W_MA, W_TAU, W_TAU_MUS, W_MM, W_VEC, W_TV = range(14)
+"""Members of the model bundle, in the order of :meth:`cyclecli.model.simulate.CompiledModel.bundle`."""
+WORK_FIELDS = ("z", "zd", "zdd_c", "jz", "pos", "jac", "acc_c", "mus", "ma", "tau", "tau_mus", "mm", "vec", "tv")
+"""Members of the work bundle, in the order of :func:`new_work`."""
+W_Z, W_ZD, W_MUS, W_MA = (WORK_FIELDS.index(k) for k in ("z", "zd", "mus", "ma"))
+W_TAU, W_TAU_MUS, W_VEC, W_TV = (WORK_FIELDS.index(k) for k in ("tau", "tau_mus", "vec", "tv"))
 
 
 def new_work():
