@@ -126,7 +126,8 @@ def passive_joint_torques(z, zd, sc, /) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., 3)
-        N m along (hip flexion, knee flexion, ankle dorsiflexion), the same law as ``_rhs``.
+        N m along (hip flexion, knee flexion, ankle dorsiflexion), the same law as
+        :func:`cyclecli.model.rhs.passive_torques_into`.
     """
     from cyclecli.model.layout import SC
 
