@@ -43,6 +43,7 @@ from cyclecli.model.layout import (
     EXC_ONSET,
     FIBER0,
     MUS_DVDL,
+    MUS_DVDLMT,
     MUS_FORCE,
     MUS_LMT,
     MUS_U,
@@ -88,6 +89,13 @@ from cyclecli.model.layout import (
     VEC_QDD,
 )
 from cyclecli.model.musclegeometry import mtu_length_and_moment_arms_into
+from cyclecli.model.musculotendon.experimental import tendon_force_fiber_velocity_and_stiffness_one
+from cyclecli.model.musculotendon.parameters import (
+    MP_OPTIMAL_FIBER_LENGTH,
+    MP_PEAK_FORCE,
+    MP_TENDON_SLACK_LENGTH,
+    MP_THICKNESS,
+)
 from cyclecli.model.musculotendon.simd import tendon_forces_and_fiber_velocities_into
 from cyclecli.model.tabulation import interpolate_legs, tabulated_kinematics, tabulated_mass_and_bias
 
@@ -164,35 +172,13 @@ def passive_torques_into(sc, z, zd, tau):
             tau[leg, 2] -= sc[SC_ANKLE_K] * d * d
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def leg_kinematics_into(y, mdl, wk):
-    """Joint angles, rates and loop Jacobians of both legs (tabulated, or exact with the point kinematics), the
-    muscle joint torques zeroed and the passive joint torques into ``tau``. Returns ``(residual_m, tabbed)``.
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
+    """Musculotendon part of :func:`rhs_into`: fibre and activation rates into ``dy``, the muscle joint torques
+    into ``tau_mus`` and added to ``tau`` (work bundle ``wk``, after the kinematics).
     """
-    geo, txt, tyt, com, sc = mdl[M_GEO], mdl[M_TXT], mdl[M_TYT], mdl[M_COM], mdl[M_SC]
-    tab, tgrid = mdl[M_TAB], mdl[M_TGRID]
-    z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = wk
-    tabbed = tgrid.shape[0] > 0 and interpolate_legs(tab, tgrid, y[Q_THETA], y[Q_PHI_R], y[Q_PHI_L], tv)
-    if tabbed:
-        res = 0.0
-        tabulated_kinematics(tv, y[QD0 + Q_THETA], y[QD0 + Q_PHI_L], y[QD0 + Q_PHI_R], z, zd, jz)
-    else:
-        res = legs_kinematics_q(y[Q_THETA], y[Q_PHI_L], y[Q_PHI_R], y[QD0 + Q_THETA], y[QD0 + Q_PHI_L],
-                                y[QD0 + Q_PHI_R], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac, acc_c)
-    for leg in range(2):
-        for j in range(3):
-            tau_mus[leg, j] = 0.0
-    passive_torques_into(sc, z, zd, tau)
-    return res, tabbed
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def muscle_geometry_into(tabbed, mdl, wk):
-    """Musculotendon lengths ``mus[MUS_LMT]``, moment arms ``ma`` and musculotendon velocities ``mus[MUS_VMT]``
-    of both legs (tabulated or from the polynomials), after :func:`leg_kinematics_into`.
-    """
-    sc, hcodes, coefs = mdl[M_SC], mdl[M_HCODES], mdl[M_COEFS]
-    z, zd, mus, ma, tv = wk[W_Z], wk[W_ZD], wk[W_MUS], wk[W_MA], wk[W_TV]
+    sc, hcodes, coefs, mp, cp, gidx = mdl[M_SC], mdl[M_HCODES], mdl[M_COEFS], mdl[M_MP], mdl[M_CP], mdl[M_GIDX]
+    z, zd, mus, ma, tau, tau_mus, tv = wk[W_Z], wk[W_ZD], wk[W_MUS], wk[W_MA], wk[W_TAU], wk[W_TAU_MUS], wk[W_TV]
     # no array views below (each costs an atomic reference count increment and decrement)
     for leg in range(2):
         o = leg * N_MUS_LEG
@@ -207,16 +193,18 @@ def muscle_geometry_into(tabbed, mdl, wk):
         for m in range(N_MUS_LEG):
             mus[MUS_VMT, o + m] = -(ma[leg, m, 0] * zd[leg, 0] + ma[leg, m, 1] * zd[leg, 1]
                                     + ma[leg, m, 2] * zd[leg, 2])
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def muscle_torques_and_rates_into(y, dy, fresh_u, exc, clamp, mdl, wk):
-    """From the tendon forces ``mus[MUS_FORCE]`` and fibre velocities ``mus[MUS_VM]``: the muscle joint torques
-    into ``tau_mus`` (added to ``tau``), the excitations (block window ``clamp``) and the fibre and activation
-    rates into ``dy`` (NH98 eq. 2).
-    """
-    sc, gidx = mdl[M_SC], mdl[M_GIDX]
-    mus, ma, tau, tau_mus = wk[W_MUS], wk[W_MA], wk[W_TAU], wk[W_TAU_MUS]
+    if stiff:
+        for i in range(N_MUS):
+            f, v, dv_dl, dv_dlmt = tendon_force_fiber_velocity_and_stiffness_one(
+                mus[MUS_LMT, i], y[FIBER0 + i], y[ACT0 + i], mp[i, MP_PEAK_FORCE], mp[i, MP_OPTIMAL_FIBER_LENGTH],
+                mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
+            mus[MUS_DVDL, i] = dv_dl
+            mus[MUS_DVDLMT, i] = dv_dlmt
+            mus[MUS_FORCE, i] = f
+            mus[MUS_VM, i] = v
+    else:
+        tendon_forces_and_fiber_velocities_into(N_MUS, mus, MUS_LMT, 0, y, FIBER0, ACT0, mp, cp, mus, MUS_FORCE,
+                                                MUS_VM)
     for leg in range(2):
         o = leg * N_MUS_LEG
         for m in range(N_MUS_LEG):
@@ -238,25 +226,45 @@ def muscle_torques_and_rates_into(y, dy, fresh_u, exc, clamp, mdl, wk):
         dy[FIBER0 + i] = mus[MUS_VM, i]
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def muscles_off_into(dy, wk):
-    """The passive model (``sc[SC_MUSCLES_ON] = 0``): no fibre or activation rates, no muscle forces."""
-    mus = wk[W_MUS]
-    for i in range(2 * N_MUS):
-        dy[FIBER0 + i] = 0.0
-    for i in range(N_MUS):
-        mus[MUS_FORCE, i] = 0.0
-        mus[MUS_DVDL, i] = 0.0
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
+    """dy/dt of the 66-state model into ``dy``; with ``stiff`` also the diagonal fibre Jacobian in
+    ``mus[MUS_DVDL]``.
 
+    ``mdl`` and ``wk`` are the model and work bundles (module docstring). ``fresh_u`` requests the excitations;
+    otherwise those of the previous call are reused when the crank angle is clamped to one block (the later
+    stages of a fixed step).
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def equations_of_motion_into(y, dy, tabbed, mdl, wk):
-    """``q''`` from the equations of motion (NH98 eq. 3) with the joint torques in ``tau`` and the crank load,
-    into ``vec[VEC_QDD]`` and ``dy[:6]``.
+    The excitations are evaluated at the crank angle clamped to ``[clamp[CLAMP_LO], clamp[CLAMP_HI]]``: the fixed-step
+    integrators keep each step between two excitation edges and clamp so that no stage sees the next block.
+
+    With a table (``tgrid`` not empty) the leg geometry is interpolated (:mod:`~cyclecli.model.tabulation`);
+    then ``pos``, ``jac``, ``acc_c`` and ``zdd_c`` are not filled (the record needs the exact kinematics).
+
+    Returns the largest loop residual (m); NaN or > 1e-9 means the configuration is not reachable.
     """
-    mass, inertia, sc = mdl[M_MASS], mdl[M_INERTIA], mdl[M_SC]
+    geo, txt, tyt, com, mass, inertia, sc, hcodes, coefs, mp, cp, gidx, tab, tgrid = mdl
     z, zd, zdd_c, jz, pos, jac, acc_c, mus, ma, tau, tau_mus, mm, vec, tv = wk
     qd = y[QD0:QD0 + N_Q]
+    tabbed = tgrid.shape[0] > 0 and interpolate_legs(tab, tgrid, y[Q_THETA], y[Q_PHI_R], y[Q_PHI_L], tv)
+    if tabbed:
+        res = 0.0
+        tabulated_kinematics(tv, y[QD0 + Q_THETA], y[QD0 + Q_PHI_L], y[QD0 + Q_PHI_R], z, zd, jz)
+    else:
+        res = legs_kinematics_q(y[Q_THETA], y[Q_PHI_L], y[Q_PHI_R], y[QD0 + Q_THETA], y[QD0 + Q_PHI_L],
+                                y[QD0 + Q_PHI_R], geo, txt, tyt, com, z, zd, zdd_c, jz, pos, jac, acc_c)
+    for leg in range(2):
+        for j in range(3):
+            tau_mus[leg, j] = 0.0
+    passive_torques_into(sc, z, zd, tau)
+    if sc[SC_MUSCLES_ON] > 0.5:
+        _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk)
+    else:
+        for i in range(2 * N_MUS):
+            dy[FIBER0 + i] = 0.0
+        for i in range(N_MUS):
+            mus[MUS_FORCE, i] = 0.0
+            mus[MUS_DVDL, i] = 0.0
     bias = vec[VEC_BIAS]
     qdd = vec[VEC_QDD]
     if tabbed:
@@ -270,33 +278,6 @@ def equations_of_motion_into(y, dy, tabbed, mdl, wk):
     for i in range(N_Q):
         dy[i] = qd[i]
         dy[QD0 + i] = qdd[i]
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def rhs_into(y, dy, fresh_u, exc, clamp, mdl, wk):
-    """dy/dt of the 66-state model into ``dy``; returns the largest loop residual (m): NaN or > 1e-9 means the
-    configuration is not reachable.
-
-    ``mdl`` and ``wk`` are the model and work bundles (module docstring). ``fresh_u`` requests the excitations;
-    otherwise those of the previous call are reused when the crank angle is clamped to one block (the later
-    stages of a fixed step). The excitations are evaluated at the crank angle clamped to the block window
-    ``clamp``: the fixed-step integrators keep each step between two excitation edges and clamp so that no stage
-    sees the next block.
-
-    With a table (``tgrid`` not empty) the leg geometry is interpolated (:mod:`~cyclecli.model.tabulation`);
-    then ``pos``, ``jac``, ``acc_c`` and ``zdd_c`` are not filled (the record needs the exact kinematics).
-    The experimental integrators' variant with the fibre stiffness is
-    :func:`cyclecli.model.experimental.rhs_stiff_into`.
-    """
-    res, tabbed = leg_kinematics_into(y, mdl, wk)
-    if mdl[M_SC][SC_MUSCLES_ON] > 0.5:
-        muscle_geometry_into(tabbed, mdl, wk)
-        tendon_forces_and_fiber_velocities_into(N_MUS, wk[W_MUS], MUS_LMT, 0, y, FIBER0, ACT0, mdl[M_MP], mdl[M_CP],
-                                                wk[W_MUS], MUS_FORCE, MUS_VM)
-        muscle_torques_and_rates_into(y, dy, fresh_u, exc, clamp, mdl, wk)
-    else:
-        muscles_off_into(dy, wk)
-    equations_of_motion_into(y, dy, tabbed, mdl, wk)
     return res
 
 
@@ -347,7 +328,7 @@ class RightHandSide:
 
     def into(self, y, dy, /):
         """Evaluate at the contiguous float64 state ``y`` into ``dy``; returns the loop residual (m)."""
-        self.residual_m = rhs_into(y, dy, True, self.exc, NO_CLAMP, self.bundle, self.work)
+        self.residual_m = rhs_into(y, dy, False, True, self.exc, NO_CLAMP, self.bundle, self.work)
         return self.residual_m
 
     def __call__(self, t, y, /):
