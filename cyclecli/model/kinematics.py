@@ -231,7 +231,7 @@ def leg_configuration(theta, phi, /, *, geo, tx_table, ty_table, guess=None):
     return out, res
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def _solve_leg_loop(leg, theta, phi, geo, tx_table, ty_table, z, tol_m, max_iter):
     """Newton solve of the loop of leg ``leg`` from the warm start ``z[leg, :2]``, written into ``z[leg]``.
 
@@ -295,7 +295,7 @@ def _solve_leg_loop(leg, theta, phi, geo, tx_table, ty_table, z, tol_m, max_iter
             (j00, j01, j10, j11))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def _leg_rates_into(leg, thetad, phid, crank, rot, knee, foot, jf, zd, zdd_c, jz):
     """Loop Jacobian ``dz/d(theta, phi)``, joint rates and convective joint accelerations of leg ``leg`` from
     the bundles of :func:`_solve_leg_loop`. Returns the knee and ankle accelerations of the chain with
@@ -338,7 +338,7 @@ def _leg_rates_into(leg, thetad, phid, crank, rot, knee, foot, jf, zd, zdd_c, jz
     return kacc_x, kacc_y, aacc_x, aacc_y, w1, w2, w3
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def _leg_points_into(leg, geo, com_local, rot, knee, foot, acc, pos, jac, acc_c):
     """Positions, Jacobians ``d/dz`` and convective accelerations of the :data:`POINTS` of leg ``leg`` from the
     bundles of :func:`_solve_leg_loop` and ``acc`` of :func:`_leg_rates_into`.

@@ -172,7 +172,7 @@ def passive_torques_into(sc, z, zd, tau):
             tau[leg, 2] -= sc[SC_ANKLE_K] * d * d
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
 def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
     """Musculotendon part of :func:`rhs_into`: fibre and activation rates into ``dy``, the muscle joint torques
     into ``tau_mus`` and added to ``tau`` (work bundle ``wk``, after the kinematics).
