@@ -44,9 +44,6 @@ from cyclecli.model.layout import FEMUR_COM, FOOT_COM, N_POINTS, PEDAL, PEDAL_Q,
 LOOP_TOLERANCE_M = 1e-9
 """Largest accepted loop residual (m)."""
 
-RIGHT, LEFT = 0, 1
-"""Leg indices in the per-leg work arrays (right leg first, as the muscle state layout)."""
-
 PEDAL_INDEX = PEDAL_Q
 """Index in q of each leg's pedal angle: right leg -> q[2], left leg -> q[1] (layout ``PEDAL_Q``)."""
 

@@ -48,9 +48,6 @@ MAX_ANKLE_ANGLE_RAD = math.radians(80.0)
 STAGE_K1, STAGE_Y, N_STAGE_ROWS = 0, 4, 5
 """Rows of the RK4 stage array: ``k1 .. k4`` from ``STAGE_K1``, the stage state at ``STAGE_Y``."""
 
-FIXED_STEP_METHODS = ("rk4", "ros2", "etdrk4")
-"""Fixed-step integrators; all but rk4 are experimental (:mod:`cyclecli.model.experimental`)."""
-
 
 def excitation_edges(pattern, cm) -> np.ndarray:
     """Excitation edges for the fixed-step integrators (none with a ramp: u is then continuous)."""

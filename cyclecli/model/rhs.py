@@ -106,8 +106,13 @@ NO_GRID = np.zeros(0)
 NO_CLAMP = np.array([-np.inf, np.inf])
 """Excitation window of a variable-step integrator: no clamping, excitations at the current crank angle."""
 
-M_GEO, M_TXT, M_TYT, M_COM, M_MASS, M_INERTIA, M_SC, M_HCODES, M_COEFS, M_MP, M_CP, M_GIDX, M_TAB, M_TGRID = range(14)
+MODEL_FIELDS = ("geo", "tx_table", "ty_table", "com_local", "mass", "inertia", "sc", "horner_codes", "coefficients",
+                "muscle_params", "curve_params", "group_index", "table_nodes", "table_grid")
 """Members of the model bundle, in the order of :meth:`cyclecli.model.simulate.CompiledModel.bundle`."""
+M_GEO, M_TXT, M_TYT, M_SC = (MODEL_FIELDS.index(k) for k in ("geo", "tx_table", "ty_table", "sc"))
+M_HCODES, M_COEFS, M_MP, M_CP, M_GIDX = (MODEL_FIELDS.index(k) for k in ("horner_codes", "coefficients",
+                                                                        "muscle_params", "curve_params",
+                                                                        "group_index"))
 WORK_FIELDS = ("z", "zd", "zdd_c", "jz", "pos", "jac", "acc_c", "mus", "ma", "tau", "tau_mus", "mm", "vec", "tv")
 """Members of the work bundle, in the order of :func:`new_work`."""
 W_Z, W_ZD, W_MUS, W_MA = (WORK_FIELDS.index(k) for k in ("z", "zd", "mus", "ma"))
