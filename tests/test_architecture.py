@@ -141,3 +141,68 @@ def test_a_wrong_import_is_caught(module, source):
 ])
 def test_an_allowed_import_passes(module, source):
     assert violations(module, source) == []
+
+
+MAX_FILE_LINES = 600
+"""No module of the package is longer (issue 15)."""
+MAX_HOT_FUNCTION_LINES = 80
+"""No function of the hot path is longer (issue 15)."""
+HOT_PATH = ("model/layout.py", "model/rhs.py", "model/integrate.py", "model/record.py", "model/batch.py",
+            "model/simulate.py", "model/tabulation.py", "model/dynamics.py", "model/kinematics.py",
+            "model/excitation.py", "model/activation.py", "model/musclegeometry.py", "model/musculotendon/simd.py",
+            "model/musculotendon/kernels.py", "model/musculotendon/parameters.py", "model/splines.py",
+            "model/knee.py", "model/crankload.py")
+"""The modules the compiled step loop reaches (and their Python drivers)."""
+
+
+def test_no_module_is_longer_than_600_lines():
+    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_FILE_LINES}
+    assert not long, long
+
+
+def _function_lengths(tree):
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node.name, node.lineno, node.end_lineno - node.lineno + 1
+
+
+def test_no_hot_path_function_is_longer_than_80_lines():
+    long = {}
+    for rel in HOT_PATH:
+        path = PACKAGE / rel
+        assert path.exists(), f"{rel}: listed as hot path but missing (update HOT_PATH)"
+        for name, line, n in _function_lengths(ast.parse(path.read_text())):
+            if n > MAX_HOT_FUNCTION_LINES:
+                long[f"{rel}:{line} {name}"] = n
+    assert not long, long
+
+
+def test_the_length_rule_catches_a_long_function():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_HOT_FUNCTION_LINES + 1))
+    (name, _, n), = _function_lengths(ast.parse(f"def f():\n{body}\n"))
+    assert name == "f" and n > MAX_HOT_FUNCTION_LINES
+
+
+def test_no_test_imports_a_private_name_of_the_package():
+    """No test reaches into a name starting with ``_`` of the package (``from cyclecli.x import _y`` or
+    ``module._y`` on an imported cyclecli module): tests use the public interface (issue 15)."""
+    hits = []
+    for path in sorted((PACKAGE.parent / "tests").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        modules = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("cyclecli"):
+                for a in node.names:
+                    if a.name.startswith("_") and not a.name.startswith("__"):
+                        hits.append(f"{path.name}:{node.lineno} {node.module}.{a.name}")
+                    modules.add(a.asname or a.name)
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("cyclecli"):
+                        modules.add(a.asname or a.name.split(".")[0])
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and isinstance(node.value, ast.Name) and node.value.id in modules):
+                hits.append(f"{path.name}:{node.lineno} {node.value.id}.{node.attr}")
+    assert not hits, hits

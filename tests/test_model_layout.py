@@ -82,6 +82,8 @@ def test_default_path_neither_imports_nor_compiles_the_experimental_integrators(
             "assert simulate(m, p, revolutions=1, integrator='rk4').ok\n"
             "simulate_batch(m, p.to_vector()[None, :], revolutions=1)\n"
             "assert 'cyclecli.model.experimental' not in sys.modules\n"
+            # nor the fibre-stiffness kernels that only ROS2 / ETDRK4 read
+            "assert 'cyclecli.model.musculotendon.experimental' not in sys.modules\n"
             "assert 'reference_kinematics' not in sys.modules\n")
     # subprocess.run kills and waits for the child on any exception; no timeout: a cold numba cache compiles
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -34,15 +34,25 @@ from cyclecli.model.layout import (
     ACT0,
     FIBER0,
     MUS_DVDL,
+    MUS_DVDLMT,
+    MUS_LMT,
     MUS_U,
     N_MUS,
     Q_THETA,
     QD0,
+    SC_MUSCLES_ON,
     SC_TAU_ACT,
     SC_TAU_DEACT,
     VEC_QDD,
 )
+from cyclecli.model.musculotendon.experimental import tendon_force_fiber_velocity_and_stiffness_one
 from cyclecli.model.musculotendon.kernels import project_onto_hard_stop
+from cyclecli.model.musculotendon.parameters import (
+    MP_OPTIMAL_FIBER_LENGTH,
+    MP_PEAK_FORCE,
+    MP_TENDON_SLACK_LENGTH,
+    MP_THICKNESS,
+)
 from cyclecli.model.musculotendon.simd import INV_FACTORIAL
 from cyclecli.model.record import kinematics_for_record, record_row
 from cyclecli.model.rhs import (
@@ -67,6 +77,29 @@ the three weights F1..F3 and the stage state y_a (:func:`_etdrk4_step`)."""
 METHOD_ROS2, METHOD_ETDRK4 = 0, 2
 METHOD_CODES = {"ros2": METHOD_ROS2, "etdrk4": METHOD_ETDRK4}
 """Codes of the experimental methods (the ``method`` argument of :func:`integrate`)."""
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def fiber_stiffness_into(y, mdl, wk):
+    """Diagonal fibre Jacobian ``d v_M / d l_M`` (and ``d v_M / d l_MT``) of the 30 muscles at the state ``y`` into
+    ``mus[MUS_DVDL]`` (``mus[MUS_DVDLMT]``): the linear part of ROS2 and ETDRK4.
+
+    Called after :func:`~cyclecli.model.rhs.rhs_into` at the same state, whose musculotendon lengths
+    (``mus[MUS_LMT]``) it reads; zero with the muscles switched off.
+    """
+    mp = mdl[M_MP]
+    cp = mdl[M_CP]
+    mus = wk[W_MUS]
+    on = mdl[M_SC][SC_MUSCLES_ON] > 0.5
+    for i in range(N_MUS):
+        dv_dl = 0.0
+        dv_dlmt = 0.0
+        if on:
+            _, _, dv_dl, dv_dlmt = tendon_force_fiber_velocity_and_stiffness_one(
+                mus[MUS_LMT, i], y[FIBER0 + i], y[ACT0 + i], mp[i, MP_PEAK_FORCE], mp[i, MP_OPTIMAL_FIBER_LENGTH],
+                mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
+        mus[MUS_DVDL, i] = dv_dl
+        mus[MUS_DVDLMT, i] = dv_dlmt
 
 
 def integrate(y0, exc, edges, method, h, theta_end, t_max, hist, full, rec_from, mdl):
@@ -162,15 +195,15 @@ def _etdrk4_step(y, f0, f1, yb, k3, k4, yc, etd, hs, clamp, exc, mdl, wk):
         etd[ETD_C, i] = c
         f0[i] -= c * y[i]  # N(y_n)
         etd[ETD_YA, i] = etd[ETD_E2, i] * y[i] + etd[ETD_Q, i] * f0[i]  # y_a
-    rhs_into(etd[ETD_YA], f1, False, False, exc, clamp, mdl, wk)
+    rhs_into(etd[ETD_YA], f1, False, exc, clamp, mdl, wk)
     for i in range(n):
         f1[i] -= etd[ETD_C, i] * etd[ETD_YA, i]  # N(y_a)
         yb[i] = etd[ETD_E2, i] * y[i] + etd[ETD_Q, i] * f1[i]
-    rhs_into(yb, k3, False, False, exc, clamp, mdl, wk)
+    rhs_into(yb, k3, False, exc, clamp, mdl, wk)
     for i in range(n):
         k3[i] -= etd[ETD_C, i] * yb[i]  # N(y_b)
         yc[i] = etd[ETD_E2, i] * etd[ETD_YA, i] + etd[ETD_Q, i] * (2.0 * k3[i] - f0[i])
-    rhs_into(yc, k4, False, False, exc, clamp, mdl, wk)
+    rhs_into(yc, k4, False, exc, clamp, mdl, wk)
     for i in range(n):
         k4[i] -= etd[ETD_C, i] * yc[i]  # N(y_c)
         y[i] = (etd[ETD_E, i] * y[i] + etd[ETD_F1, i] * f0[i] + 2.0 * etd[ETD_F2, i] * (f1[i] + k3[i])
@@ -195,7 +228,8 @@ def _integrate_steps(y, stages, clamp, wk, exc, edges, method, h, theta_end, t_m
     n_edges = edges.shape[0]
     while True:
         block_window(y[Q_THETA], edges, clamp)
-        res = rhs_into(y, f0, True, True, exc, clamp, mdl, wk)
+        res = rhs_into(y, f0, True, exc, clamp, mdl, wk)
+        fiber_stiffness_into(y, mdl, wk)
         status = state_status(res, y, wk)
         if status != STATUS_OK:
             break
@@ -219,7 +253,7 @@ def _integrate_steps(y, stages, clamp, wk, exc, edges, method, h, theta_end, t_m
             for i in range(n):
                 k1[i] = w[i] * f0[i]
                 ytmp[i] = y[i] + hs * k1[i]
-            rhs_into(ytmp, f1, False, False, exc, clamp, mdl, wk)
+            rhs_into(ytmp, f1, False, exc, clamp, mdl, wk)
             for i in range(n):
                 k2 = w[i] * (f1[i] - 2.0 * k1[i])
                 y[i] += hs * (1.5 * k1[i] + 0.5 * k2)

@@ -133,7 +133,7 @@ def integrate_steps(y, stages, clamp, wk, exc, edges, h, theta_end, t_max, hist,
     ytmp = stages[STAGE_Y]
     while True:
         block_window(y[Q_THETA], edges, clamp)
-        res = rhs_into(y, f0, no, yes, exc, clamp, mdl, wk)
+        res = rhs_into(y, f0, yes, exc, clamp, mdl, wk)
         status = state_status(res, y, wk)
         if status != STATUS_OK:
             break
@@ -153,7 +153,7 @@ def integrate_steps(y, stages, clamp, wk, exc, edges, h, theta_end, t_max, hist,
             prev = stages[STAGE_K1 + s - 1]
             for i in range(n):
                 ytmp[i] = y[i] + c * prev[i]
-            rhs_into(ytmp, stages[STAGE_K1 + s], no, no, exc, clamp, mdl, wk)
+            rhs_into(ytmp, stages[STAGE_K1 + s], no, exc, clamp, mdl, wk)
         k2 = stages[STAGE_K1 + 1]
         k3 = stages[STAGE_K1 + 2]
         k4 = stages[STAGE_K1 + 3]

@@ -43,7 +43,6 @@ from cyclecli.model.layout import (
     EXC_ONSET,
     FIBER0,
     MUS_DVDL,
-    MUS_DVDLMT,
     MUS_FORCE,
     MUS_LMT,
     MUS_U,
@@ -89,13 +88,6 @@ from cyclecli.model.layout import (
     VEC_QDD,
 )
 from cyclecli.model.musclegeometry import mtu_length_and_moment_arms_into
-from cyclecli.model.musculotendon.experimental import tendon_force_fiber_velocity_and_stiffness_one
-from cyclecli.model.musculotendon.parameters import (
-    MP_OPTIMAL_FIBER_LENGTH,
-    MP_PEAK_FORCE,
-    MP_TENDON_SLACK_LENGTH,
-    MP_THICKNESS,
-)
 from cyclecli.model.musculotendon.simd import tendon_forces_and_fiber_velocities_into
 from cyclecli.model.tabulation import interpolate_legs, tabulated_kinematics, tabulated_mass_and_bias
 
@@ -178,7 +170,7 @@ def passive_torques_into(sc, z, zd, tau):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
-def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
+def _muscle_rates(y, dy, fresh_u, exc, clamp, tabbed, mdl, wk):
     """Musculotendon part of :func:`rhs_into`: fibre and activation rates into ``dy``, the muscle joint torques
     into ``tau_mus`` and added to ``tau`` (work bundle ``wk``, after the kinematics).
     """
@@ -198,18 +190,7 @@ def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
         for m in range(N_MUS_LEG):
             mus[MUS_VMT, o + m] = -(ma[leg, m, 0] * zd[leg, 0] + ma[leg, m, 1] * zd[leg, 1]
                                     + ma[leg, m, 2] * zd[leg, 2])
-    if stiff:
-        for i in range(N_MUS):
-            f, v, dv_dl, dv_dlmt = tendon_force_fiber_velocity_and_stiffness_one(
-                mus[MUS_LMT, i], y[FIBER0 + i], y[ACT0 + i], mp[i, MP_PEAK_FORCE], mp[i, MP_OPTIMAL_FIBER_LENGTH],
-                mp[i, MP_TENDON_SLACK_LENGTH], mp[i, MP_THICKNESS], cp)
-            mus[MUS_DVDL, i] = dv_dl
-            mus[MUS_DVDLMT, i] = dv_dlmt
-            mus[MUS_FORCE, i] = f
-            mus[MUS_VM, i] = v
-    else:
-        tendon_forces_and_fiber_velocities_into(N_MUS, mus, MUS_LMT, 0, y, FIBER0, ACT0, mp, cp, mus, MUS_FORCE,
-                                                MUS_VM)
+    tendon_forces_and_fiber_velocities_into(N_MUS, mus, MUS_LMT, 0, y, FIBER0, ACT0, mp, cp, mus, MUS_FORCE, MUS_VM)
     for leg in range(2):
         o = leg * N_MUS_LEG
         for m in range(N_MUS_LEG):
@@ -232,9 +213,12 @@ def _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
-    """dy/dt of the 66-state model into ``dy``; with ``stiff`` also the diagonal fibre Jacobian in
-    ``mus[MUS_DVDL]``.
+def rhs_into(y, dy, fresh_u, exc, clamp, mdl, wk):
+    """dy/dt of the 66-state model into ``dy``.
+
+    The diagonal fibre Jacobian that the experimental ROS2 / ETDRK4 integrators need is not computed here
+    (:func:`cyclecli.model.experimental.fiber_stiffness_into`, called after this function), so the default path
+    neither compiles nor runs the stiffness kernel.
 
     ``mdl`` and ``wk`` are the model and work bundles (module docstring). ``fresh_u`` requests the excitations;
     otherwise those of the previous call are reused when the crank angle is clamped to one block (the later
@@ -263,7 +247,7 @@ def rhs_into(y, dy, stiff, fresh_u, exc, clamp, mdl, wk):
             tau_mus[leg, j] = 0.0
     passive_torques_into(sc, z, zd, tau)
     if sc[SC_MUSCLES_ON] > 0.5:
-        _muscle_rates(y, dy, stiff, fresh_u, exc, clamp, tabbed, mdl, wk)
+        _muscle_rates(y, dy, fresh_u, exc, clamp, tabbed, mdl, wk)
     else:
         for i in range(2 * N_MUS):
             dy[FIBER0 + i] = 0.0
@@ -333,7 +317,7 @@ class RightHandSide:
 
     def into(self, y, dy, /):
         """Evaluate at the contiguous float64 state ``y`` into ``dy``; returns the loop residual (m)."""
-        self.residual_m = rhs_into(y, dy, False, True, self.exc, NO_CLAMP, self.bundle, self.work)
+        self.residual_m = rhs_into(y, dy, True, self.exc, NO_CLAMP, self.bundle, self.work)
         return self.residual_m
 
     def __call__(self, t, y, /):

@@ -109,7 +109,9 @@ def run_initial_state(result_dir, /, *, out_dir, config: InitialStateConfig) -> 
     """
     from cyclecli.conventions import QUANTITY_UNITS, TRACKED_QUANTITIES
     from cyclecli.io.excitations import read_excitations
-    from cyclecli.model.simulate import TRACKED_KEYS, StateLayout, initial_state, simulate
+    from cyclecli.model.layout import StateLayout
+    from cyclecli.model.record import TRACKED_KEYS
+    from cyclecli.model.simulate import initial_state, simulate
     from cyclecli.optimize.parallel import ModelBatchSimulator
 
     result_dir = Path(result_dir)
