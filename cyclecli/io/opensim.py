@@ -512,6 +512,10 @@ def rad_to_deg(x, /):
 def leg_angles(model, theta, phi, /):
     """Joint angles ``z`` of the leg (as :func:`cyclecli.model.kinematics.leg_configuration`) at crank angles
     ``theta`` and pedal angles ``phi`` (rad, arrays of one shape): what the exported coordinates are set to.
+
+    Returns ``z`` of shape ``(n, 3)``: hip flexion, knee flexion, ankle dorsiflexion (rad), each positive in
+    flexion / dorsiflexion as in :mod:`cyclecli.model.kinematics` (OpenSim's ``knee_angle`` is negative in
+    flexion, hence the sign change where the storages are written).
     """
     from cyclecli.model.kinematics import leg_configuration
 

@@ -176,7 +176,9 @@ def revolution_energetics(model, result, /, *, revolution: int = -1, compiled=No
         If the requested revolution was not completed.
     """
     from cyclecli.model import dynamics as D
-    from cyclecli.model.musculotendon.curves import HillCurves, pennation_cosine
+    from cyclecli.model.layout import SC_GRAVITY
+    from cyclecli.model.musculotendon.curves import pennation_cosine
+    from cyclecli.model.musculotendon.parameters import MP_THICKNESS
     from cyclecli.model.simulate import compile_model
 
     cm = compile_model(model) if compiled is None else compiled
@@ -211,7 +213,7 @@ def revolution_energetics(model, result, /, *, revolution: int = -1, compiled=No
     geo = (model.geo, model.knee.tx_table, model.knee.ty_table, model.com_local)
     kin = np.empty(ts.size)
     pot = np.empty(ts.size)
-    gravity = float(sc[1])
+    gravity = float(sc[SC_GRAVITY])
     for i in range(ts.size):
         res = D.legs_kinematics(q[i], qd[i], *geo, *ws.arrays())
         if not res < 1e-6:
@@ -223,10 +225,9 @@ def revolution_energetics(model, result, /, *, revolution: int = -1, compiled=No
     force = on_span(h["force_N"])
     p_mus = np.sum(-force * on_span(h["mt_velocity_m_s"]), axis=1)
     if cm.muscles is not None:
-        ms = cm.muscles
-        thickness = np.tile(ms.optimal_fiber_length_m * np.sin(ms.pennation_at_optimal_rad), 2)
-        cosa = pennation_cosine(on_span(h["fiber_length_m"]), thickness_m=thickness,
-                                curves=HillCurves.neptune_hull_1998())
+        # the thickness and curves the simulation ran with (not the literature defaults)
+        cosa = pennation_cosine(on_span(h["fiber_length_m"]), thickness_m=np.asarray(cm.muscle_params)[:, MP_THICKNESS],
+                                curves=cm.hill_curves)
         p_fib = np.sum(-force * on_span(h["fiber_velocity_m_s"]) / cosa, axis=1)
     else:
         p_fib = np.zeros(ts.size)

@@ -81,8 +81,9 @@ METHOD_CODES = {"ros2": METHOD_ROS2, "etdrk4": METHOD_ETDRK4}
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def fiber_stiffness_into(y, mdl, wk):
-    """Diagonal fibre Jacobian ``d v_M / d l_M`` (and ``d v_M / d l_MT``) of the 30 muscles at the state ``y`` into
-    ``mus[MUS_DVDL]`` (``mus[MUS_DVDLMT]``): the linear part of ROS2 and ETDRK4.
+    """Diagonal fibre Jacobian ``d v_M / d l_M`` (1/s; negative where the fibre is stable) and ``d v_M / d l_MT``
+    (1/s) of the 30 muscles at the state ``y`` into ``mus[MUS_DVDL]`` and ``mus[MUS_DVDLMT]``: the linear part of
+    ROS2 and ETDRK4 (``v_M`` positive in lengthening, as the fibre-length rate of the state vector).
 
     Called after :func:`~cyclecli.model.rhs.rhs_into` at the same state, whose musculotendon lengths
     (``mus[MUS_LMT]``) it reads; zero with the muscles switched off.

@@ -55,7 +55,6 @@ from cyclecli.model.layout import (
     N_Q,
     N_STATE,
     NV,
-    PEDAL_Q,
     Q_PHI_L,
     Q_PHI_R,
     Q_THETA,
@@ -310,10 +309,8 @@ class RightHandSide:
         self.bundle = compiled.bundle(exact=exact)
         self.work = new_work()
         self.residual_m = math.nan
-        for leg in range(2):
-            theta = y0[Q_THETA] + (0.0 if leg == 0 else math.pi)
-            self.work[W_Z][leg, 0], self.work[W_Z][leg, 1] = initial_guess(theta, y0[PEDAL_Q[leg]], compiled.geo,
-                                                                           compiled.tx_table, compiled.ty_table)
+        initial_guesses(np.ascontiguousarray(y0, dtype=np.float64), compiled.geo, compiled.tx_table,
+                        compiled.ty_table, self.work[W_Z])
 
     def into(self, y, dy, /):
         """Evaluate at the contiguous float64 state ``y`` into ``dy``; returns the loop residual (m)."""

@@ -82,7 +82,7 @@ from cyclecli.model.layout import (
 from cyclecli.model.musclegeometry import horner_codes, load_muscle_geometry
 from cyclecli.model.musculotendon.data import MuscleSet, model_curve_parameters
 from cyclecli.model.musculotendon.equilibrium import equilibrium_fiber_lengths
-from cyclecli.model.musculotendon.parameters import MP_OPTIMAL_FIBER_LENGTH, pack_muscle_parameters
+from cyclecli.model.musculotendon.parameters import MP_OPTIMAL_FIBER_LENGTH, muscle_table_from_set
 from cyclecli.model.record import TRACKED_KEYS, last_revolution, per_revolution
 from cyclecli.model.rhs import NO_GRID, NO_TABLE, W_MUS, RightHandSide, exc_array
 from cyclecli.model.tabulation import DEFAULT_GRID, Geometry, build_leg_table
@@ -235,18 +235,15 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
                                                path=model.muscle_file)
         mgeo = load_muscle_geometry(model.muscle_file)
         exponents, coefficients = mgeo.exponents, mgeo.coefficients
-        mp15 = pack_muscle_parameters(peak_isometric_force_N=muscles.peak_isometric_force_N,
-                                      optimal_fiber_length_m=muscles.optimal_fiber_length_m,
-                                      tendon_slack_length_m=muscles.tendon_slack_length_m,
-                                      pennation_at_optimal_rad=muscles.pennation_at_optimal_rad)
+        mp = muscle_table_from_set(muscles)  # both legs, right rows first
         groups = muscles.groups
     else:  # passive mechanics: no muscle data needed
         muscles = None
         exponents = np.full((N_MUS_LEG, 1, 3), -1, dtype=np.int64)
         coefficients = np.zeros((N_MUS_LEG, 1))
-        mp15 = np.ones((N_MUS_LEG, 4))
+        mp = np.ones((2 * N_MUS_LEG, 4))
         from cyclecli.conventions import MUSCLE_GROUPS as groups
-    mp = np.ascontiguousarray(np.vstack([mp15, mp15]))
+    mp = np.ascontiguousarray(mp)
     # curve constants from the model data and config (not the literature defaults): a changed v_max, damping or
     # curve knot in the data file changes the simulation
     hill_curves, curves = model_curve_parameters(model.muscle_file, curve_set=t.muscles.muscle_curves,

@@ -133,13 +133,12 @@ class LegTable:
         the unit cell); row ``n_theta`` repeats row 0 (periodic).
     grid : ndarray, shape (5,)
         ``(n_theta, dtheta_rad, phi0_rad, dphi_rad, n_phi)``.
-    exact : ndarray, shape (n_theta, n_phi, NV)
-        The exact values at the nodes.
+
+    The exact values at the nodes are ``nodes[:-1, :, 0]``.
     """
 
     nodes: np.ndarray
     grid: np.ndarray
-    exact: np.ndarray
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -255,7 +254,7 @@ def build_leg_table(cm_args, /, *, grid: TableGrid = DEFAULT_GRID) -> LegTable:
     d_tp = CubicSpline(phi, d_t, axis=1)(phi, 1)
     nodes = np.ascontiguousarray(np.stack([per, d_t * dt, d_p * dp, d_tp * dt * dp], axis=2))
     g = np.array([theta.size, dt, phi[0], dp, phi.size], dtype=float)
-    return LegTable(nodes=nodes, grid=g, exact=exact)
+    return LegTable(nodes=nodes, grid=g)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)

@@ -47,7 +47,6 @@ STATE_FILE_NAME = "pipeline_state.json"
 STATE_SCHEMA_VERSION = 1
 PARTIAL_MARKER = ".cyclecli-partial.json"
 """Marker file inside ``<output>.partial/`` while a stage writes there (its input hash and key)."""
-_PARTIAL_MARKER = PARTIAL_MARKER
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,7 +331,7 @@ def partial_dir(output_dir, /) -> Path:
 def _execute_atomically(stage: Stage, h_in: str):
     out = Path(stage.output_dir)
     partial = partial_dir(out)
-    marker = partial / _PARTIAL_MARKER
+    marker = partial / PARTIAL_MARKER
     resume = False
     if partial.is_dir():
         try:

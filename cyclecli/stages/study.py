@@ -194,13 +194,23 @@ def paper_table2() -> dict:
     return {row: dict(zip(t.criteria, vals, strict=True)) for row, vals in t.values.items()}
 
 
-def _table(result, targets, form=None) -> dict:
-    """Table 2 rows and total of one result in ``form`` (default: the form set beside the paper's Table 2,
-    :data:`cyclecli.report.tables.PAPER_FORM`, % of the subjects' mean-curve range; docs/report.md says why).
-    """
-    from cyclecli.report.tables import PAPER_FORM, result_rms_forms
+class _Tables:
+    """Table 2 rows and total of results against one set of targets, each result's forms computed once."""
 
-    return {k: float(v) for k, v in result_rms_forms(result, targets)[str(form or PAPER_FORM)].items()}
+    def __init__(self, targets):
+        self.targets = targets
+        self._forms = {}  # id(result) -> (result, forms); the result is kept so that its id stays unique
+
+    def __call__(self, result, form=None) -> dict:
+        """Rows and total of ``result`` in ``form`` (default: the form set beside the paper's Table 2,
+        :data:`cyclecli.report.tables.PAPER_FORM`, % of the subjects' mean-curve range; docs/report.md says why).
+        """
+        from cyclecli.report.tables import PAPER_FORM, result_rms_forms
+
+        hit = self._forms.get(id(result))
+        if hit is None:
+            hit = self._forms[id(result)] = (result, result_rms_forms(result, self.targets))
+        return {k: float(v) for k, v in hit[1][str(form or PAPER_FORM)].items()}
 
 
 def _mean_sd(values) -> tuple[float, float]:
@@ -239,12 +249,13 @@ def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
     plan = config
     out = Path(out_dir)
     targets = read_targets(targets_dir)
+    _table = _Tables(targets)
     paper = paper_table2()
     by_crit: dict = {}
     first: dict = {}
     for _label, (crit, seed, folder) in plan.main.items():
         r = read_result(folder)
-        by_crit.setdefault(crit, []).append((seed, r, _table(r, targets)))
+        by_crit.setdefault(crit, []).append((seed, r, _table(r)))
         first.setdefault(crit, r)
     crits = list(by_crit)
     stats = {c: {row: _mean_sd([t[row] for _s, _r, t in by_crit[c]]) for row in TABLE2_ROWS} for c in crits}
@@ -274,7 +285,7 @@ def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
             p = paper.get(row, {}).get(c)
             cells.append(_cell(*stats[c][row]) + ("" if p is None or not math.isfinite(p) else f" ({p:.1f})"))
         md.append(f"| {ROW_LABELS.get(row, row)} | " + " | ".join(cells) + " |")
-    phys = {c: {row: _mean_sd([_table(r, targets, "physical")[row] for _s, r, _t in by_crit[c]])
+    phys = {c: {row: _mean_sd([_table(r, "physical")[row] for _s, r, _t in by_crit[c]])
                 for row in PHYSICAL_ROWS} for c in crits}
     md += ["", "Physical units (per-unit sub-totals):", "",
            "| Quantity | " + " | ".join(crits) + " |", "|---|" + "---:|" * len(crits)]
@@ -307,9 +318,9 @@ def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
     # --- start points ---
     if plan.start_points:
         c = plan.start_point_criterion
-        rows = [("default start (EMG timing)", first[c].folder.name, _table(first[c], targets)["total"])]
+        rows = [("default start (EMG timing)", first[c].folder.name, _table(first[c])["total"])]
         for _label, (sp, folder) in plan.start_points.items():
-            rows.append((sp, Path(folder).name, _table(read_result(folder), targets)["total"]))
+            rows.append((sp, Path(folder).name, _table(read_result(folder))["total"]))
         tot = [t for _a, _b, t in rows]
         spread = max(tot) - min(tot)
         md += [f"## Start-point insensitivity ({c})", "",
@@ -326,7 +337,7 @@ def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
                "Change of each Table 2 row (% of range) from the unscaled run of the same criterion and seed:", ""]
         runs = [(crit, f, folder) for crit, f, folder in plan.peak_force.values()]
         md += ["| Quantity | " + " | ".join(f"{c} ×{f:g}" for c, f, _ in runs) + " |", "|---|" + "---:|" * len(runs)]
-        tabs = [(_table(read_result(folder), targets), _table(first[c], targets)) for c, _f, folder in runs]
+        tabs = [(_table(read_result(folder)), _table(first[c])) for c, _f, folder in runs]
         record["peak_force"] = {}
         for row in TABLE2_ROWS:
             cells = [f"{t[row] - b[row]:+.2f} ({_rel(t[row], b[row])})" for t, b in tabs]
@@ -338,8 +349,8 @@ def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
     # --- EMG window ---
     if plan.emg_window:
         for _label, (c, k, folder) in plan.emg_window.items():
-            t = _table(read_result(folder), targets)
-            b = _table(first[c], targets)
+            t = _table(read_result(folder))
+            b = _table(first[c])
             md += [f"## {c} started at the mean EMG timing and confined to ±{k:g} SD of it", "",
                    "NH98 (Discussion): \"the rms errors increased, but simulation results still reproduced the "
                    "major features of pedaling\".", "",

@@ -36,7 +36,10 @@ __all__ = ["equilibrium_fiber_lengths"]
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _equilibrium_residual(x, lmt, vmt, a, f0, lo, lts, h, p):
-    """Normalised force mismatch F_T/F0 - cos(alpha) F_M/F0 at along-tendon fibre length x."""
+    """Normalised force mismatch F_T/F0 - cos(alpha) F_M/F0 at along-tendon fibre length ``x`` (m), for
+    musculotendon length ``lmt`` (m) and velocity ``vmt`` (m/s, positive in lengthening), activation ``a``,
+    ``f0`` (N), ``lo``, ``lts``, ``h`` (m) and the packed curves ``p``.
+    """
     lm = math.sqrt(x * x + h * h)
     cosa = x / lm
     ft = tendon_force_norm_one((lmt - x - lts) / lts, p)

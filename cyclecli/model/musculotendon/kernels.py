@@ -195,7 +195,9 @@ def force_velocity_one(v, p):
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def along_tendon_one(lm, h, p):
-    """(fibre length projected on the tendon, cos(alpha)) for constant thickness h, alpha <= alpha_max."""
+    """(fibre length projected on the tendon (m), cos(alpha)) of a fibre of length ``lm`` (m) and constant
+    thickness ``h = l_o sin(alpha_o)`` (m), alpha <= alpha_max (``p``: the packed curve vector).
+    """
     lm_min = h * p[C_INV_SIN_MAX]
     if lm_min < 1e-9:  # unpennated fibre: keep cos(alpha) = 1 defined even for a (non-physical) zero length
         lm_min = 1e-9
@@ -206,7 +208,12 @@ def along_tendon_one(lm, h, p):
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def musculotendon_one(lmt, lm, a, f0, lo, lts, h, p):
-    """One muscle: (tendon force N, fibre velocity m/s, cos alpha, f_L, f_PE)."""
+    """One muscle: (tendon force N, fibre velocity m/s, cos alpha, f_L, f_PE).
+
+    Inputs: musculotendon length ``lmt``, fibre length ``lm`` (m), activation ``a`` (0..1), peak isometric force
+    ``f0`` (N), optimal fibre length ``lo``, tendon slack length ``lts``, thickness ``h`` (m), packed curves ``p``.
+    The fibre velocity is positive in lengthening (``d l_M / dt``); forces are tensile positive.
+    """
     x, cosa = along_tendon_one(lm, h, p)
     strain = (lmt - x - lts) / lts
     ft = tendon_force_norm_one(strain, p)
