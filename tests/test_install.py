@@ -11,17 +11,12 @@ import sys
 import zipfile
 from pathlib import Path
 
-import pytest
 from click.testing import CliRunner
 from conftest import PROJECT_ROOT
 
 import cyclecli
 from cyclecli.cli.main import COMMANDS, cli
 from cyclecli.resources import docs_dir, pipelines_dir, sample_data_dir
-
-_NETWORK_ERRORS = ("Could not find a version", "No matching distribution", "NewConnectionError",
-                   "Temporary failure in name resolution", "Network is unreachable", "ConnectionError")
-
 
 def _help_texts() -> str:
     runner = CliRunner()
@@ -51,7 +46,7 @@ def test_version_and_citation():
     cff = (PROJECT_ROOT / "CITATION.cff").read_text()
     assert f"version: {cyclecli.__version__}" in cff
     assert "10.1115/1.2797999" in cff and "Neptune" in cff and "cff-version: 1.2.0" in cff
-    assert (PROJECT_ROOT / "LICENSE").is_file() and project["license"]["text"] == "MIT"
+    assert (PROJECT_ROOT / "LICENSE").is_file() and project["license"] == "MIT"
     r = CliRunner().invoke(cli, ["--version"])
     assert cyclecli.__version__ in r.output
 
@@ -81,9 +76,26 @@ def _run(cmd, **kw):
     return subprocess.run(cmd, capture_output=True, text=True, **kw)
 
 
+def _site_dirs() -> list[str]:
+    """The running interpreter's site-packages folders (a venv's or the system's, whichever runs the tests)."""
+    import site
+
+    dirs = list(site.getsitepackages())
+    if site.ENABLE_USER_SITE and Path(site.getusersitepackages()).is_dir():
+        dirs.append(site.getusersitepackages())
+    return dirs
+
+
 def test_wheel_in_a_fresh_venv_runs_the_quickstart(tmp_path):
-    """Build the wheel from a copy of the sources, install it (no editable link) into a venv outside the
-    checkout (``--system-site-packages`` so numpy & co. are not downloaded) and run ``cyclecli quickstart``."""
+    """Build the wheel from a copy of the sources (offline: ``--no-build-isolation`` with the setuptools of the test
+    extra), install it (no editable link) into a new venv outside the checkout and run ``cyclecli --help`` and
+    ``cyclecli quickstart`` from it.
+
+    The venv sees the running interpreter's dependencies through a ``.pth`` file that lists that interpreter's
+    site-packages folders (``--system-site-packages`` would expose the *base* interpreter's when the tests run in
+    a venv). Paths in a ``.pth`` file are added without processing the ``.pth`` files inside them, so the venv's
+    start-up runs no editable-install path hook: it imports what a user's would, which the test checks.
+    """
     src = tmp_path / "src"
     src.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build", ".*")
@@ -93,10 +105,8 @@ def test_wheel_in_a_fresh_venv_runs_the_quickstart(tmp_path):
         shutil.copytree(PROJECT_ROOT / name, src / name, symlinks=True, ignore=ignore)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
-    r = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "wheel"), str(src)],
-             env=env, cwd=tmp_path)
-    if r.returncode != 0 and any(e in r.stdout + r.stderr for e in _NETWORK_ERRORS):
-        pytest.skip(f"cannot build the wheel without the package index: {r.stderr.strip()[-300:]}")
+    r = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-w",
+              str(tmp_path / "wheel"), str(src)], env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (wheel,) = (tmp_path / "wheel").glob("cyclecli-*.whl")
     with zipfile.ZipFile(wheel) as z:
@@ -109,16 +119,25 @@ def test_wheel_in_a_fresh_venv_runs_the_quickstart(tmp_path):
     assert any(n.endswith("licenses/LICENSE") for n in names)
 
     venv = tmp_path / "venv"
-    r = _run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], env=env)
+    r = _run([sys.executable, "-m", "venv", str(venv)], env=env)
     assert r.returncode == 0, r.stderr
     py, exe = venv / "bin" / "python", venv / "bin" / "cyclecli"
-    r = _run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(wheel)], env=env,
-             cwd=tmp_path)
+    r = _run([str(py), "-c", "import site; print(site.getsitepackages()[0])"], env=env)
+    (Path(r.stdout.strip()) / "cyclecli_test_dependencies.pth").write_text("\n".join(_site_dirs()) + "\n")
+    r = _run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--force-reinstall", str(wheel)],
+             env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     work = tmp_path / "elsewhere"
     work.mkdir()
+    # a user's start-up: no editable finder on the meta path, importlib.util not imported by a path hook
+    r = _run([str(py), "-c", "import sys; print([type(f).__module__ for f in sys.meta_path]); "
+              "print('importlib.util' in sys.modules)"], env=env, cwd=work)
+    finders, util_loaded = r.stdout.split("\n")[:2]
+    assert "__editable__" not in finders and util_loaded == "False", r.stdout + r.stderr
     r = _run([str(py), "-c", "import cyclecli; print(cyclecli.__file__)"], env=env, cwd=work)
     assert Path(r.stdout.strip()).is_relative_to(venv), r.stdout  # the wheel, not the checkout
+    r = _run([str(exe), "--help"], env=env, cwd=work)
+    assert r.returncode == 0 and "quickstart" in r.stdout and "inverse-dynamics" in r.stdout, r.stdout + r.stderr
     r = _run([str(exe), "--version"], env=env, cwd=work)
     assert r.returncode == 0 and cyclecli.__version__ in r.stdout
     r = _run([str(exe), "quickstart", "--out", str(work / "qs"), "--maxevl", "30"], env=env, cwd=work)

@@ -130,6 +130,8 @@ def test_stage_config_is_the_command_s_options(name):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         value = lambda v: v.value if isinstance(v, enum.Enum) else v  # noqa: E731
         expected = options[key].default
+        if options[key].is_flag:  # explicit, so every click version reports it (8.5 gives UNSET for none)
+            assert isinstance(expected, bool), key
         if options[key].required:  # set by the pipeline (targets of the report)
             continue
         if not isinstance(expected, (str, int, float, bool, list, tuple, type(None))):  # click's "no default"

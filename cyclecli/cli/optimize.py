@@ -108,7 +108,7 @@ def progress_view(config, /) -> _ProgressView:
                    "checkpoint or results; --resume (= always): continue its checkpoint.json, an error if there "
                    "is none; --resume auto: continue a checkpoint if there is one, else start (for job arrays "
                    "and schedulers). A checkpoint of other settings is always refused.")
-@click.option("--force", is_flag=True,
+@click.option("--force", is_flag=True, default=False,
               help="Start over in --out: DELETES its checkpoint.json and the result files of an earlier run, "
                    "finished or not (a warning names them). Cannot be combined with --resume.")
 @click.option("--emg-weight-reading", type=click.Choice([r.value for r in EmgWeightReading]), default=None,

@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
               help="Flag cycles whose cadence or mean power deviates from the trial mean by more than this "
                    "fraction [default 0.10].")
 @click.option("--max-gap-fill-s", type=float, help="Longest marker/analog gap filled by spline, s [default 0.1].")
-@click.option("--skip-invalid", is_flag=True,
+@click.option("--skip-invalid", is_flag=True, default=False,
               help="Skip (with a warning) trials whose metadata TOML or data files cannot be read or validated, "
                    "instead of stopping with an error; the summary table and the output metadata list them.")
 def command(inputs, out_dir, config_path, marker_cutoff_hz, encoder_cutoff_hz, force_cutoff_hz, filter_convention,

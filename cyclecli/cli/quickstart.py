@@ -59,7 +59,7 @@ def _set_maxevl(pipeline: Path, maxevl: int, /) -> None:
 @click.option("--maxevl", type=click.IntRange(min=1), default=None,
               help="Evaluation budget per criterion written into the copied pipeline [default: the shipped "
                    "pipeline's, 3000: about 2.5 minutes per criterion on 2 cores].")
-@click.option("--no-run", is_flag=True, help="Only copy the files; run later with `cyclecli run "
+@click.option("--no-run", is_flag=True, default=False, help="Only copy the files; run later with `cyclecli run "
                                              "DIR/pipelines/quickstart.toml`.")
 def command(out_dir, maxevl, no_run):
     """Copy the shipped sample data and the quickstart pipeline into a folder and run it.

@@ -49,10 +49,10 @@ def _renamer(output_dir):
 
 @click.command("run")
 @click.argument("pipeline_file", type=click.Path(dir_okay=False, path_type=str))
-@click.option("--force", is_flag=True, help="Re-run the (selected) stages even if they are up to date.")
+@click.option("--force", is_flag=True, default=False, help="Re-run the (selected) stages even if they are up to date.")
 @click.option("--only", "only", default=None, metavar="STAGE",
               help="Run only this stage (sample_data, process, inverse_dynamics, optimize, optimize.J7, report).")
-@click.option("--dry-run", is_flag=True, help="Only list the stages that would run, and why.")
+@click.option("--dry-run", is_flag=True, default=False, help="Only list the stages that would run, and why.")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Run independent stages (each optimisation...) as tasks of a Dask cluster: tcp://HOST:8786 of a "
                    "running `dask scheduler`, or 'local' for a LocalCluster on this machine [default: serially, "
