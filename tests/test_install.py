@@ -18,6 +18,7 @@ import cyclecli
 from cyclecli.cli.main import COMMANDS, cli
 from cyclecli.resources import docs_dir, pipelines_dir, sample_data_dir
 
+
 def _help_texts() -> str:
     runner = CliRunner()
     texts = [runner.invoke(cli, ["--help"]).output]

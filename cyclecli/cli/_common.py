@@ -111,7 +111,8 @@ def logging_options() -> list[click.Option]:
     return [
         click.Option(["-v", "--verbose"], count=True, expose_value=False, is_eager=True, callback=_on_verbose,
                      help="More log output (-v info, -vv debug)."),
-        click.Option(["-q", "--quiet"], is_flag=True, default=False, expose_value=False, is_eager=True, callback=_on_quiet,
+        click.Option(["-q", "--quiet"], is_flag=True, default=False, expose_value=False, is_eager=True,
+                     callback=_on_quiet,
                      help="Errors only: no status, tables or progress on stderr."),
         click.Option(["--log-file"], type=click.Path(dir_okay=False, path_type=Path), expose_value=False,
                      is_eager=True, callback=_on_log_file,

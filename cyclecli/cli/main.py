@@ -96,7 +96,8 @@ class LazyGroup(click.Group):
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="cyclecli")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
-@click.option("-q", "--quiet", is_flag=True, default=False, help="Errors only: no status, tables or progress on stderr.")
+@click.option("-q", "--quiet", is_flag=True, default=False,
+              help="Errors only: no status, tables or progress on stderr.")
 @click.option("--log-file", type=click.Path(dir_okay=False, path_type=Path),
               help="Append a time-stamped log (what the console shows, info messages) to this file.")
 @click.pass_context
