@@ -48,11 +48,14 @@ class HipCentreModel:
         return np.array([c * d[0] - sn * d[1], sn * d[0] + c * d[1]])
 
 
-def hip_joint_centre_from_asis(asis_xy, /, *, height_m: float, model: HipCentreModel = HipCentreModel()):
+DEFAULT_HIP_CENTRE_MODEL = HipCentreModel()  # a module-level default (frozen), not a call in a signature
+
+
+def hip_joint_centre_from_asis(asis_xy, /, *, height_m: float, model: HipCentreModel = DEFAULT_HIP_CENTRE_MODEL):
     """Hip joint centre trajectory (n, 2) from the ASIS marker trajectory (n, 2), metres."""
     return np.asarray(asis_xy, dtype=float) + model.offset_xy(height_m=height_m)
 
 
-def asis_from_hip_joint_centre(hjc_xy, /, *, height_m: float, model: HipCentreModel = HipCentreModel()):
+def asis_from_hip_joint_centre(hjc_xy, /, *, height_m: float, model: HipCentreModel = DEFAULT_HIP_CENTRE_MODEL):
     """Inverse of :func:`hip_joint_centre_from_asis` (used to place synthetic ASIS markers)."""
     return np.asarray(hjc_xy, dtype=float) - model.offset_xy(height_m=height_m)

@@ -185,7 +185,10 @@ class ProcessedTrial:
         }
 
 
-def process_trial(raw: RawTrial, /, *, config: ProcessConfig = ProcessConfig()) -> ProcessedTrial:
+DEFAULT_PROCESS_CONFIG = ProcessConfig()  # a module-level default (frozen), not a call in a signature
+
+
+def process_trial(raw: RawTrial, /, *, config: ProcessConfig = DEFAULT_PROCESS_CONFIG) -> ProcessedTrial:
     """Filter, differentiate, resample and cut a raw trial into crank cycles (see the module docstring).
 
     Parameters

@@ -201,8 +201,13 @@ def truth_columns(time_s, /, *, rider: Rider, segments: LegSegments, normal_forc
     return cols
 
 
+# module-level defaults (frozen), not calls in a signature
+DEFAULT_SAMPLING = SamplingSpec()
+DEFAULT_NOISE = NoiseSpec()
+
+
 def synthesize_trial(rider: Rider, /, *, rng: np.random.Generator, trial_id: str | None = None,
-                     sampling: SamplingSpec = SamplingSpec(), noise: NoiseSpec = NoiseSpec()) -> SyntheticTrial:
+                     sampling: SamplingSpec = DEFAULT_SAMPLING, noise: NoiseSpec = DEFAULT_NOISE) -> SyntheticTrial:
     """Sample one trial of ``rider``: noisy markers and analogs, and the noise-free truth.
 
     Parameters
