@@ -368,13 +368,13 @@ def leg_model_xml(model, /, *, name: str = "cyclecli_bicycle_rider", ankle_axis=
     str
     """
     from cyclecli.model.musclegeometry import load_muscle_geometry
-    from cyclecli.model.musculotendon.data import MuscleSet, load_hill_curves
+    from cyclecli.model.musculotendon.data import load_hill_curves
 
     scale = float(model.tables.rider.geometry_scale)
     geometry = load_muscle_geometry(model.muscle_file)
     # the parameter set and curve family the model file selects, exactly as compile_model uses them
     mt = model.tables.muscles
-    muscles = MuscleSet.from_parameter_set(mt.parameter_set, geometry_scale=scale, path=model.muscle_file)
+    muscles = model.muscle_set()
     hill = load_hill_curves(model.muscle_file, curve_set=mt.muscle_curves)
     curves = f"<damping>{float(hill.damping_norm)!r}</damping>" + _curves_xml(hill)
     sk = geometry.skeleton

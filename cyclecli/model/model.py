@@ -169,14 +169,15 @@ class ActivationTable:
 class MusclesTable:
     """Where the musculotendon data live, and which of its parameter tables and curves the model uses.
 
-    ``parameter_set``: ``neptune_hull_1998`` (NH98 Table 1, the default), ``delp1990`` (Delp et al. 1990
-    lumped) or ``nh98_forces_delp_lengths`` (Table 1 forces and pennation, delp1990 lengths); ``muscle_curves``:
-    ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the default) or ``thelen2003``.
-    Curve constants (v_max, force-velocity, damping, knots) come from the data file.
+    ``parameter_set`` (required: no code default, since the sets ride very differently and a silent fallback
+    would hide which one a model file uses): ``neptune_hull_1998`` (NH98 Table 1), ``delp1990`` (Delp et al.
+    1990 lumped) or ``nh98_forces_delp_lengths`` (Table 1 forces and pennation, delp1990 lengths);
+    ``muscle_curves``: ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the default) or
+    ``thelen2003``. Curve constants (v_max, force-velocity, damping, knots) come from the data file.
     """
 
     file: str
-    parameter_set: ParameterSet = ParameterSet.NEPTUNE_HULL_1998
+    parameter_set: ParameterSet
     muscle_curves: CurveSet = CurveSet.SIMM_SCHUTTE1993
 
 
@@ -261,6 +262,17 @@ class BicycleRiderModel:
         """Crank arm length."""
         return self.tables.bicycle.crank_length_m
 
+    def muscle_set(self):
+        """The musculotendon parameters the model rides (one leg): the ``[muscles] parameter_set`` table of its
+        muscle data file, lengths scaled by ``[rider] geometry_scale``. The one reader of that choice
+        (:func:`cyclecli.model.simulate.compile_model`, the OpenSim export).
+        """
+        from cyclecli.model.musculotendon.data import MuscleSet
+
+        m = self.tables.muscles
+        return MuscleSet.from_parameter_set(m.parameter_set, geometry_scale=self.tables.rider.geometry_scale,
+                                            path=self.muscle_file)
+
     def with_bike_fit(self, *, hip_x_m: float | None = None, hip_y_m: float | None = None,
                       crank_length_m: float | None = None) -> "BicycleRiderModel":
         """A copy riding another bicycle fit: hip joint centre relative to the crank centre and crank length.
@@ -299,6 +311,10 @@ def load_model(path=None, /) -> BicycleRiderModel:
     """
     path = DEFAULT_MODEL_FILE if path is None else Path(path)
     raw = load_toml(path)
+    if isinstance(raw.get("muscles"), dict) and "parameter_set" not in raw["muscles"]:
+        raise UserInputError("missing required key: name the musculotendon parameter table, one of "
+                             f"{', '.join(repr(p.value) for p in ParameterSet)} (there is no default)",
+                             path=path, key="muscles.parameter_set")
     tables = from_mapping(ModelFile, raw, source=path)
     muscle_file = Path(tables.muscles.file)
     if not muscle_file.is_absolute():

@@ -80,7 +80,7 @@ from cyclecli.model.layout import (
     StateLayout,
 )
 from cyclecli.model.musclegeometry import horner_codes, load_muscle_geometry
-from cyclecli.model.musculotendon.data import MuscleSet, model_curve_parameters
+from cyclecli.model.musculotendon.data import model_curve_parameters
 from cyclecli.model.musculotendon.equilibrium import equilibrium_fiber_lengths
 from cyclecli.model.musculotendon.parameters import MP_OPTIMAL_FIBER_LENGTH, muscle_table_from_set
 from cyclecli.model.record import TRACKED_KEYS, last_revolution, per_revolution
@@ -108,19 +108,24 @@ class CompiledModel:
     horner_codes : ndarray of int8
         :func:`~cyclecli.model.musclegeometry.horner_codes` of the exponents (what the hot path reads).
     muscle_params : ndarray, shape (30, 4)
-        Packed Hill parameters of both legs.
+        Packed Hill parameters of both legs, derived from ``muscles`` when the object is made (not an argument:
+        :meth:`with_muscles` or ``dataclasses.replace(cm, muscles=...)`` re-derive it, and
+        ``dataclasses.replace(cm, muscle_params=...)`` is refused, so the two views cannot disagree).
     curve_params : ndarray
-        Packed Hill curve constants.
+        Packed Hill curve constants (:func:`~cyclecli.model.musculotendon.data.model_curve_parameters`, with
+        ``hill_curves``).
     group_index : ndarray of int64, shape (15,)
         Excitation group of each muscle.
     table_nodes, table_grid : ndarray
         Tabulated leg geometry (:class:`~cyclecli.model.tabulation.LegTable`); empty arrays for the exact path.
     geometry : Geometry
         How the right-hand side evaluates the leg geometry.
-    muscles : MuscleSet
+    muscles : MuscleSet or None
+        The one source of the musculotendon parameters (one leg; None with the muscles off).
     model : BicycleRiderModel
     hill_curves : HillCurves
-        The curves packed in ``curve_params`` (for the fibre power of :mod:`cyclecli.model.work`).
+        The one source of the curves packed in ``curve_params`` (also read by the fibre power of
+        :mod:`cyclecli.model.work`).
     """
 
     geo: np.ndarray
@@ -133,7 +138,6 @@ class CompiledModel:
     exponents: np.ndarray
     coefficients: np.ndarray
     horner_codes: np.ndarray
-    muscle_params: np.ndarray
     curve_params: np.ndarray
     group_index: np.ndarray
     table_nodes: np.ndarray
@@ -141,7 +145,29 @@ class CompiledModel:
     geometry: Geometry
     muscles: object
     model: object
-    hill_curves: object = None
+    hill_curves: object
+    muscle_params: np.ndarray = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "muscle_params", packed_muscle_params(self.muscles))
+
+    def with_muscles(self, muscles, /) -> "CompiledModel":
+        """A copy simulating the muscle set ``muscles`` (same geometry, curves and skeleton); its packed
+        parameters are re-derived from it.
+        """
+        return dataclasses.replace(self, muscles=muscles)
+
+    def with_peak_force_scale(self, factor: float, /) -> "CompiledModel":
+        """A copy with every actuator's peak isometric force times ``factor`` (NH98's sensitivity analysis,
+        all forces scaled together): the muscle set is scaled and the packed table re-derived from it.
+        """
+        from cyclecli.model.musculotendon.data import readonly_array
+
+        m = self.muscles
+        if m is None:
+            raise ValueError("a model with the muscles off has no peak forces to scale")
+        return self.with_muscles(dataclasses.replace(
+            m, peak_isometric_force_N=readonly_array(np.asarray(m.peak_isometric_force_N) * float(factor))))
 
     def bundle(self, *, exact=False):
         """The model bundle of the compiled functions (:mod:`cyclecli.model.rhs`; the Horner codes in place of
@@ -159,6 +185,15 @@ class CompiledModel:
 
 
 _COMPILED_CACHE: dict = {}
+
+
+def packed_muscle_params(muscles, /) -> np.ndarray:
+    """The (30, 4) Hill-parameter table of the hot path from a one-leg muscle set (right leg rows first, then
+    the same rows for the left), Fortran order so that each column is contiguous (the muscle loop vectorises);
+    ``None`` (muscles off) gives a table of ones that no kernel reads.
+    """
+    mp = np.ones((2 * N_MUS_LEG, 4)) if muscles is None else muscle_table_from_set(muscles)
+    return np.asfortranarray(np.ascontiguousarray(mp))
 
 
 def pack_scalars(model, /, *, muscles_on, gravity_m_s2, ramp_deg) -> np.ndarray:
@@ -231,19 +266,15 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
         return hit
     t = model.tables
     if muscles_on:
-        muscles = MuscleSet.from_parameter_set(t.muscles.parameter_set, geometry_scale=t.rider.geometry_scale,
-                                               path=model.muscle_file)
+        muscles = model.muscle_set()
         mgeo = load_muscle_geometry(model.muscle_file)
         exponents, coefficients = mgeo.exponents, mgeo.coefficients
-        mp = muscle_table_from_set(muscles)  # both legs, right rows first
         groups = muscles.groups
     else:  # passive mechanics: no muscle data needed
         muscles = None
         exponents = np.full((N_MUS_LEG, 1, 3), -1, dtype=np.int64)
         coefficients = np.zeros((N_MUS_LEG, 1))
-        mp = np.ones((2 * N_MUS_LEG, 4))
         from cyclecli.conventions import MUSCLE_GROUPS as groups
-    mp = np.ascontiguousarray(mp)
     # curve constants from the model data and config (not the literature defaults): a changed v_max, damping or
     # curve knot in the data file changes the simulation
     hill_curves, curves = model_curve_parameters(model.muscle_file, curve_set=t.muscles.muscle_curves,
@@ -263,7 +294,6 @@ def compile_model(model, /, *, muscles_on=True, gravity_m_s2=GRAVITY_M_S2, ramp_
     cm = CompiledModel(geo=model.geo, tx_table=model.knee.tx_table, ty_table=model.knee.ty_table,
                        com_local=model.com_local, mass=model.mass_kg, inertia=model.inertia_kgm2, sc=sc,
                        exponents=np.ascontiguousarray(exponents), coefficients=coefficients, horner_codes=hcodes,
-                       muscle_params=np.asfortranarray(mp),  # columns contiguous: the muscle loop vectorises
                        curve_params=curves, group_index=muscle_group_index(groups), table_nodes=nodes,
                        table_grid=grid, geometry=geometry, muscles=muscles, model=model, hill_curves=hill_curves)
     if len(_COMPILED_CACHE) > 16:

@@ -185,16 +185,11 @@ class ModelBatchSimulator:
     def compiled(self):
         """The packed model, with the peak isometric forces scaled by ``peak_force_scale``."""
         if self._compiled is None:
-            import dataclasses
-
-            from cyclecli.model.musculotendon.parameters import MP_PEAK_FORCE
             from cyclecli.model.simulate import compile_model
 
             cm = compile_model(self.model)
-            if self.peak_force_scale != 1.0:
-                mp = np.array(cm.muscle_params, order="F")
-                mp[:, MP_PEAK_FORCE] *= self.peak_force_scale
-                cm = dataclasses.replace(cm, muscle_params=mp)
+            if self.peak_force_scale != 1.0:  # scale the muscle set; the packed table is derived from it
+                cm = cm.with_peak_force_scale(self.peak_force_scale)
             self._compiled = cm
         return self._compiled
 
