@@ -285,7 +285,7 @@ def _pattern(excitations, /):
 
 
 def simulate(excitations, /, *, model=None, revolutions: int = 4, integrator: str | None = None,
-             out_dir=None) -> SimulateOutput:
+             out_dir=None, bike_fit_from=None, conditions_from=None) -> SimulateOutput:
     """Run the forward-dynamic bicycle-rider model (``cyclecli simulate``).
 
     Parameters
@@ -301,6 +301,9 @@ def simulate(excitations, /, *, model=None, revolutions: int = 4, integrator: st
         Default: the model file's.
     out_dir : path-like, optional
         Also write the files of ``cyclecli simulate`` here.
+    bike_fit_from, conditions_from : path-like, optional
+        A targets folder or an optimize result folder whose bike fit / cadence and brake power the model rides
+        (``--bike-fit-from``, ``--conditions-from``; default the model file's).
 
     Returns
     -------
@@ -312,7 +315,9 @@ def simulate(excitations, /, *, model=None, revolutions: int = 4, integrator: st
 
     pattern, pattern_path = _pattern(excitations)
     mdl = model if isinstance(model, BicycleRiderModel) else load_model(model)
-    config = SimulateConfig(revolutions=revolutions, integrator=None if integrator is None else Integrator(integrator))
+    config = SimulateConfig(revolutions=revolutions, integrator=None if integrator is None else Integrator(integrator),
+                            bike_fit_from=None if bike_fit_from is None else str(bike_fit_from),
+                            conditions_from=None if conditions_from is None else str(conditions_from))
     done = run_simulate(pattern if pattern_path is None else pattern_path, out_dir=out_dir, config=config, model=mdl)
     result = done.result
     revs = pd.DataFrame({"revolution": np.arange(1, result.cadence_rpm_per_revolution.size + 1),

@@ -17,15 +17,23 @@ from cyclecli.model.model import Integrator
 @click.option("--integrator", default=None, type=click.Choice([i.value for i in Integrator]),
               help="Integrator (default: the model file's, rk4 at 1 ms). radau: stiff reference, ~200x slower; "
                    "etdrk4, ros2: experimental, less accurate (docs/model.md).")
+@click.option("--bike-fit-from", "bike_fit_from", default=None, type=click.Path(file_okay=False, path_type=str),
+              help="Ride the bike fit (hip position, crank length) of a targets folder or of an optimize result "
+                   "folder (default: the model file's).")
+@click.option("--conditions-from", "conditions_from", default=None,
+              type=click.Path(file_okay=False, path_type=str),
+              help="Ride the cadence and brake power of a targets folder or of an optimize result folder "
+                   "(default: the model file's [crank_load]).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=str),
               help="Output folder.")
-def command(excitations_path, model_path, revolutions, integrator, out_dir):
+def command(excitations_path, model_path, revolutions, integrator, bike_fit_from, conditions_from, out_dir):
     """Simulate the model for a number of revolutions; write the state history and the last revolution."""
     from cyclecli.cli._common import console, say, say_wrote
     from cyclecli.stages.simulate import SimulateConfig, run_simulate
 
     config = SimulateConfig(model=model_path, revolutions=revolutions,
-                            integrator=None if integrator is None else Integrator(integrator))
+                            integrator=None if integrator is None else Integrator(integrator),
+                            bike_fit_from=bike_fit_from, conditions_from=conditions_from)
     with console.status(f"simulating {revolutions} revolutions (first run compiles the model, ~1 min)"):
         done = run_simulate(excitations_path, out_dir=out_dir, config=config)
     result = done.result

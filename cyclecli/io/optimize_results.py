@@ -8,8 +8,9 @@ Output folder (docs/design.md section 5)::
                          total of the normalised forms (no physical total across units)
     result.json          criterion, J, status, n_eval, penalty counters (n_failed, n_out_of_band, n_not_steady),
                          wall time, seed, configuration, versions, bike_fit (hip
-                         position, crank length, their sources and the loop check), energetics of the 4th
-                         revolution (cyclecli.model.energetics) (written last)
+                         position, crank length, their sources and the loop check), conditions (cadence
+                         and brake power ridden, and their sources), energetics of the 4th revolution
+                         (cyclecli.model.energetics) (written last)
     simulation.parquet   kind simulation_result: the last revolution, muscle rows (muscle, group, crank_angle_deg,
                          time_s, force_N, power_W, activation, ...) of the optimal solution
     checkpoint.json      the annealer's state (resume with --resume)
@@ -127,7 +128,7 @@ def versions() -> dict:
 def write_optimize_results(out_dir, /, *, result, criterion: Criterion,
                            targets: TrackingTargets, tracked, simulation: pd.DataFrame | None,
                            configuration: dict, provenance: dict, bike_fit: dict | None = None,
-                           energetics: dict | None = None) -> list[Path]:
+                           energetics: dict | None = None, conditions: dict | None = None) -> list[Path]:
     """Write the output folder (all but ``checkpoint.json``); every file atomically, ``result.json`` last.
 
     Parameters
@@ -148,6 +149,9 @@ def write_optimize_results(out_dir, /, *, result, criterion: Criterion,
         Hip position and crank length used, their sources and the loop check (``result.json`` ``bike_fit``).
     energetics : dict, optional
         :meth:`~cyclecli.model.energetics.RevolutionEnergetics.to_dict` of the optimum's 4th revolution.
+    conditions : dict, optional
+        Cadence and brake power ridden and their sources (:meth:`cyclecli.model.conditions.RideConditions.to_dict`,
+        ``result.json`` ``conditions``).
     """
     from cyclecli.io.excitations import write_excitations
     from cyclecli.model.excitation import ExcitationPattern
@@ -181,7 +185,7 @@ def write_optimize_results(out_dir, /, *, result, criterion: Criterion,
         "n_not_steady": result.n_not_steady,
         "wall_time_s": result.wall_time_s, "seed": result.seed, "resumed": result.resumed,
         "rms": rms, "rms_normalised": {k: v for k, v in rms_all.items() if k != "physical"},
-        "bike_fit": bike_fit, "energetics": energetics, "configuration": configuration,
+        "bike_fit": bike_fit, "conditions": conditions, "energetics": energetics, "configuration": configuration,
         "provenance": provenance, "versions": versions(),
         "written_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

@@ -124,6 +124,10 @@ class Targets:
         The subjects' bike fit (metadata ``bike_fit`` written by ``inverse-dynamics``: mean hip joint centre
         relative to the crank spindle ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` and per subject); None in
         targets written before it was recorded.
+    conditions : dict or None
+        The subjects' cadence and brake power (metadata ``conditions`` written by ``inverse-dynamics``: the
+        default ``cadence_rpm`` and ``power_W`` of a run, their sources, the protocol's and the measured values;
+        :mod:`cyclecli.model.conditions`); None in targets written before it was recorded.
     """
 
     quantities: tuple
@@ -137,6 +141,7 @@ class Targets:
     emg: EmgTargets | None
     path: Path
     bike_fit: dict | None = None
+    conditions: dict | None = None
 
     def curve(self, quantity: str, /) -> tuple[np.ndarray, np.ndarray]:
         """``(mean, sd)`` arrays (n_grid,) of one quantity."""
@@ -342,7 +347,8 @@ def read_targets(dir_or_file, /) -> Targets:
     return Targets(quantities=TRACKED_QUANTITIES, crank_angle_deg=grid, mean=np.vstack(means), sd=np.vstack(sds),
                    n_subjects=int(df["n_subjects"].iloc[0]), units=units, sd_floor=floors,
                    subjects=tuple(meta.get("subjects", ())), emg=emg, path=path,
-                   bike_fit=meta.get("bike_fit") if isinstance(meta.get("bike_fit"), dict) else None)
+                   bike_fit=meta.get("bike_fit") if isinstance(meta.get("bike_fit"), dict) else None,
+                   conditions=meta.get("conditions") if isinstance(meta.get("conditions"), dict) else None)
 
 
 def write_subject_means(df: pd.DataFrame, path, /, **metadata) -> Path:

@@ -286,6 +286,23 @@ class BicycleRiderModel:
                                             ("crank_length_m", crank_length_m)) if v is not None}
         return self.replace(bicycle=dataclasses.replace(b, **changes))
 
+    def with_conditions(self, *, cadence_rpm: float | None = None, power_W: float | None = None) -> "BicycleRiderModel":
+        """A copy riding another cadence and brake power (:mod:`cyclecli.model.conditions`).
+
+        ``power_W`` is the brake power of both legs (``[crank_load] target_power_W``); ``cadence_rpm`` sets the
+        load's reference cadence and the initial cadence (the rider starts at the cadence it is to keep). None
+        keeps the model file's value; equal values give an equal model.
+        """
+        t = self.tables
+        load, init = {}, {}
+        if power_W is not None:
+            load["target_power_W"] = float(power_W)
+        if cadence_rpm is not None:
+            load["reference_cadence_rpm"] = float(cadence_rpm)
+            init["cadence_rpm"] = float(cadence_rpm)
+        return self.replace(crank_load=dataclasses.replace(t.crank_load, **load),
+                            initial_state=dataclasses.replace(t.initial_state, **init))
+
     def replace(self, **changes) -> "BicycleRiderModel":
         """A copy with some tables replaced, e.g. ``model.replace(friction=FrictionTable(0, 0, 0))``."""
         return build_model(dataclasses.replace(self.tables, **changes), source=self.source,

@@ -154,6 +154,8 @@ class ModelBatchSimulator:
         Crank-angle samples of the last revolution (the targets' grid).
     bike_fit : dict, optional
         ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` overriding the model file's (``BicycleRiderModel.with_bike_fit``).
+    conditions : dict, optional
+        ``cadence_rpm``, ``power_W`` overriding the model file's (``BicycleRiderModel.with_conditions``).
     muscle_work : bool
         Also return the negative fibre work per actuator (``simulate_batch(..., muscle_work=True)``).
     peak_force_scale : float
@@ -162,11 +164,12 @@ class ModelBatchSimulator:
     """
 
     def __init__(self, model_path=None, *, revolutions: int = 4, n_grid: int = 100, bike_fit: dict | None = None,
-                 muscle_work: bool = False, peak_force_scale: float = 1.0):
+                 muscle_work: bool = False, peak_force_scale: float = 1.0, conditions: dict | None = None):
         self.model_path = None if model_path is None else str(model_path)
         self.revolutions = int(revolutions)
         self.n_grid = int(n_grid)
         self.bike_fit = None if bike_fit is None else {k: float(v) for k, v in bike_fit.items()}
+        self.conditions = None if conditions is None else {k: float(v) for k, v in conditions.items()}
         self.muscle_work = bool(muscle_work)
         self.peak_force_scale = float(peak_force_scale)
         self._model = None
@@ -174,7 +177,8 @@ class ModelBatchSimulator:
 
     def __getstate__(self):
         return {"model_path": self.model_path, "revolutions": self.revolutions, "n_grid": self.n_grid,
-                "bike_fit": self.bike_fit, "muscle_work": self.muscle_work, "peak_force_scale": self.peak_force_scale}
+                "bike_fit": self.bike_fit, "conditions": self.conditions,
+                "muscle_work": self.muscle_work, "peak_force_scale": self.peak_force_scale}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -203,7 +207,8 @@ class ModelBatchSimulator:
                 from cyclecli.model.model import load_model
 
             model = load_model(self.model_path)
-            self._model = model.with_bike_fit(**self.bike_fit) if self.bike_fit else model
+            model = model.with_bike_fit(**self.bike_fit) if self.bike_fit else model
+            self._model = model.with_conditions(**self.conditions) if self.conditions else model
         return self._model
 
     def __call__(self, X, /):

@@ -9,7 +9,8 @@ TDC). A subset of the 27 values may be fixed (the twin experiment frees only a f
 Penalties (documented choice; NH98 only says the final-time constraint was enforced)
 ------------------------------------------------------------------------------------
 * Cadence: the mean cadence c of the last revolution must lie within ``target_cadence_rpm +- cadence_band_rpm``
-  (NH98: 90 +- 2 rpm). Outside, with d = |c - target| - band > 0,
+  (NH98: 90 +- 2 rpm; the target is the run's cadence, :mod:`cyclecli.model.conditions`). Outside, with
+  d = |c - target| - band > 0,
 
   .. math:: J_{pen} = J + w_c\, n\, (d / band + (d / band)^2)
 
@@ -72,7 +73,9 @@ class ProblemSettings:
     magnitude_bounds : tuple of float
         Box of every excitation magnitude, within [0, 1].
     target_cadence_rpm, cadence_band_rpm : float
-        Final-time constraint on the mean cadence of the last revolution (NH98: 90 +- 2 rpm).
+        Final-time constraint on the mean cadence of the last revolution (NH98: 90 +- 2 rpm). ``cyclecli
+        optimize`` sets the target from the run's conditions (:mod:`cyclecli.model.conditions`: the cadence the
+        targets record, or ``[conditions] cadence_rpm``); 90 rpm is only the default of this Python class.
     cadence_penalty_weight : float
         w_c of the cadence penalty (see module docstring).
     stall_cadence_rpm : float

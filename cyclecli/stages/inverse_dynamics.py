@@ -231,7 +231,7 @@ def run_inverse_dynamics(inputs, /, *, out_dir, config: InverseDynamicsConfig | 
                                          f"{getattr(ts_list[0], key)} in {ts_list[0].timeseries_path}",
                                          path=t.timeseries_path, key=f"subject.{key}")
 
-    lengths, id_tables, subject_curves, cycles_count, fits = {}, {}, {}, {}, {}
+    lengths, id_tables, subject_curves, cycles_count, fits, rides = {}, {}, {}, {}, {}, {}
     for sid, ts_list in by_subject.items():
         pos = {k: np.concatenate([_points(t.timeseries[t.timeseries["cycle_index"] >= 0])[k]["pos"] for t in ts_list])
                for k in POINT_COLUMNS}
@@ -260,6 +260,7 @@ def run_inverse_dynamics(inputs, /, *, out_dir, config: InverseDynamicsConfig | 
                 raise UserInputError(f"cannot cut crank cycles: {exc}", path=t.timeseries_path,
                                      key="crank_angle_rad") from None
             acc = _accepted_flags(t, table)
+            rides.setdefault(sid, []).append((t, table.cadence_rpm[acc], _cycle_power(t, table.n_cycles)[acc]))
             n_all += table.n_cycles
             per_frame = {"time_s": ts["time_s"].to_numpy(float),
                          "crank_angle_rad": ts["crank_angle_rad"].to_numpy(float),
@@ -316,7 +317,7 @@ def run_inverse_dynamics(inputs, /, *, out_dir, config: InverseDynamicsConfig | 
                                  sd_floor=floors_disk, subjects=subjects, provenance=provenance,
                                  parameters=parameters, n_floored=gt.n_floored,
                                  cycles={s: {"accepted": a, "total": n} for s, (a, n) in cycles_count.items()},
-                                 bike_fit=_group_bike_fit(fits)))
+                                 bike_fit=_group_bike_fit(fits), conditions=measured_conditions(rides)))
     written.append(write_emg_targets(emg, out_dir / EMG_TARGETS_FILE, provenance={
         str(emg_path): file_sha256(emg_path), "cyclecli_version": __version__}))
     return InverseDynamicsResult(outputs=tuple(written), crank_angle_deg=grid, target_mean=t_mean, target_sd=t_sd,
@@ -358,6 +359,75 @@ def _group_bike_fit(fits: dict) -> dict:
     sd = {f"{k[:-2]}_sd_m": float(np.std([f[k] for f in fits.values()], ddof=1)) if len(fits) > 1 else 0.0
           for k in keys}
     return {**mean, **sd, "subjects": {s: fits[s] for s in sorted(fits)}, "method": BIKE_FIT_METHOD}
+
+
+CONDITIONS_METHOD = ("protocol = target_cadence_rpm / target_power_W of the trials' [trial] tables when every trial "
+                     "states them and they agree; measured = mean over subjects of each subject's mean over its "
+                     "accepted cycles (cadence of the cycle; crank power of both legs = 2 x the instrumented pedal's "
+                     "mean crank power of the cycle, legs assumed equal as in the model); the default "
+                     "cadence_rpm / power_W is the protocol's when there is one, else the measured mean")
+"""How the conditions in the targets' metadata are obtained (recorded beside them; docs/data-formats.md)."""
+
+
+def _cycle_power(t: ProcessedTrial, n_cycles: int) -> np.ndarray:
+    """Mean crank power of the instrumented pedal per cycle (``mean_power_W`` of the processed cycles table, NaN
+    where the table has none).
+    """
+    if "mean_power_W" not in t.cycles.columns:
+        return np.full(n_cycles, np.nan)
+    cyc = t.cycles.drop_duplicates("cycle_index").set_index("cycle_index")
+    return cyc["mean_power_W"].reindex(range(n_cycles)).to_numpy(float)
+
+
+def _protocol_value(trials, key: str):
+    """The trials' common ``[trial]`` value of ``key`` (None when a trial lacks it or they disagree)."""
+    vals = [t.subject.get(key) for t in trials]
+    if not vals or any(not isinstance(v, (int, float)) or isinstance(v, bool) for v in vals):
+        return None
+    if not np.allclose(vals, vals[0], rtol=1e-9, atol=0.0):
+        logger.warning("the trials state different %s (%s): the measured mean is the default", key,
+                       ", ".join(f"{v:g}" for v in sorted(set(vals))))
+        return None
+    return float(vals[0])
+
+
+def measured_conditions(rides: dict, /) -> dict:
+    """The ``conditions`` metadata of the targets: the protocol's and the measured cadence and brake power, and
+    the default a run takes (:mod:`cyclecli.model.conditions`).
+
+    Parameters
+    ----------
+    rides : dict
+        Subject -> list of ``(trial, accepted cycle cadences (rpm), accepted cycle one-pedal powers (W))``.
+    """
+    trials = [t for v in rides.values() for t, _, _ in v]
+    per_subject = {}
+    for sid in sorted(rides):
+        cad = np.concatenate([c for _, c, _ in rides[sid]])
+        pw = np.concatenate([p for _, _, p in rides[sid]])
+        per_subject[sid] = {"cadence_rpm": float(np.mean(cad)),
+                            "one_leg_power_W": float(np.mean(pw)) if np.all(np.isfinite(pw)) else None}
+    cads = [v["cadence_rpm"] for v in per_subject.values()]
+    pws = [v["one_leg_power_W"] for v in per_subject.values()]
+    have_power = all(p is not None for p in pws)
+    measured = {"cadence_rpm": float(np.mean(cads)),
+                "cadence_sd_rpm": float(np.std(cads, ddof=1)) if len(cads) > 1 else 0.0,
+                "power_W": 2.0 * float(np.mean(pws)) if have_power else None,
+                "power_sd_W": (2.0 * float(np.std(pws, ddof=1)) if len(pws) > 1 else 0.0) if have_power else None,
+                "one_leg_power_W": float(np.mean(pws)) if have_power else None, "subjects": per_subject}
+    protocol = {"cadence_rpm": _protocol_value(trials, "target_cadence_rpm"),
+                "power_W": _protocol_value(trials, "target_power_W")}
+    out = {"protocol": protocol, "measured": measured, "method": CONDITIONS_METHOD}
+    for key, label in (("cadence_rpm", "cadence"), ("power_W", "power")):
+        if protocol[key] is not None:
+            out[key], out[f"{label}_source"] = protocol[key], "protocol (the trials' target_" + key + ")"
+        else:
+            out[key], out[f"{label}_source"] = measured[key], "measured mean of the subjects"
+        m, p = measured[key], protocol[key]
+        if m is not None and p is not None and abs(m - p) > (2.0 if label == "cadence" else 0.1 * p):
+            logger.warning("the subjects' measured mean %s %.1f differs from the protocol's %.1f; the protocol's is "
+                           "the default (set [conditions] %s to ride the measured one)", label, m, p, key)
+    return out
 
 
 def _accepted_flags(t: ProcessedTrial, table) -> np.ndarray:

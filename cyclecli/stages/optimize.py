@@ -24,8 +24,12 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     source = "targets"          # "targets" (subjects' mean hip joint centre re crank spindle and crank length,
                                 # recorded by inverse-dynamics) or "model" (the model file's [bicycle])
     hip_x_m, hip_y_m, crank_length_m   # optional explicit values overriding the source
+    [conditions]                # the cadence to keep and the brake power (cyclecli.model.conditions)
+    source = "targets"          # "targets" (recorded by inverse-dynamics: the protocol's, else the subjects'
+                                # measured mean) or "model" (the model file's [crank_load])
+    cadence_rpm, power_W        # optional explicit values overriding the source
     [problem]                   # ProblemSettings: onset_bounds_deg, offset_bounds_deg, magnitude_bounds,
-                                # target_cadence_rpm, cadence_band_rpm, cadence_penalty_weight,
+                                # cadence_band_rpm, cadence_penalty_weight,
                                 # stall_cadence_rpm, failure_penalty, steady_state_band,
                                 # steady_state_penalty_weight (0 = no steady-state constraint),
                                 # emg_weight_reading ("time_steps" | "all_points", what n is in J7's W)
@@ -55,6 +59,7 @@ from cyclecli.io.optimize_results import (
     write_optimize_results,
 )
 from cyclecli.model.bikefit import BikeFitSource
+from cyclecli.model.conditions import ConditionsSource
 from cyclecli.optimize.criteria import EmgWeightReading, TrackingTargets, emg_arrays_from_groups
 from cyclecli.optimize.parallel import Backend
 from cyclecli.optimize.problem import ProblemSettings, parameter_names
@@ -96,6 +101,15 @@ class BikeFitConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ConditionsConfig:
+    """``[conditions]`` of the optimize configuration (:func:`cyclecli.model.conditions.resolve_conditions`)."""
+
+    source: ConditionsSource = ConditionsSource.TARGETS
+    cadence_rpm: float | None = None
+    power_W: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
 class BestSimulation:
     """What the default ``simulate_best`` of :func:`run_optimize` returns: the muscle table and the energetics."""
 
@@ -117,6 +131,7 @@ class OptimizeConfig:
     anneal: AnnealSettings = AnnealSettings()
     problem: ProblemSettings = ProblemSettings()
     bike_fit: BikeFitConfig = BikeFitConfig()
+    conditions: ConditionsConfig = ConditionsConfig()
 
 
 def load_optimize_config(path=None, /) -> OptimizeConfig:
@@ -124,6 +139,9 @@ def load_optimize_config(path=None, /) -> OptimizeConfig:
     if path is None:
         return OptimizeConfig()
     raw = load_toml(path)
+    if isinstance(raw.get("problem"), dict) and "target_cadence_rpm" in raw["problem"]:
+        raise UserInputError("the cadence of a run is [conditions] cadence_rpm (default: the one the targets "
+                             "record)", path=path, key="problem.target_cadence_rpm")
     try:
         cfg = from_mapping(OptimizeConfig, raw, source=path)
     except ValueError as exc:  # a dataclass's own validation
@@ -329,6 +347,9 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
         model_path = str(Path(config_path).parent / model_path)
     # the fit is resolved and checked before anything is written
     fit, fit_record = _bike_fit(model_path, config, raw_targets, config_path)
+    conditions, conditions_record = _conditions(model_path, config, raw_targets, config_path)
+    config = dataclasses.replace(config, problem=dataclasses.replace(
+        config.problem, target_cadence_rpm=conditions_record["cadence_rpm"]))
     batch_size = config.batch_size or workers
     out = Path(out_dir)
     ck = resume_checkpoint_path(out)
@@ -336,6 +357,8 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
                             (ResumeMode.ALWAYS if resume else ResumeMode.NEVER), force=force)
     out.mkdir(parents=True, exist_ok=True)
     fit_kw = {} if fit is None else {"bike_fit": fit}
+    if conditions is not None:
+        fit_kw["conditions"] = conditions
     extra = {}  # only what differs from the default, so that stand-ins for the simulator keep working
     if crit.negative_work_weight > 0:
         extra["muscle_work"] = True
@@ -349,8 +372,8 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
         result = optimize(targets, crit, simulate_batch=evaluator if simulator is None else simulator, x0=x0,
                           anneal_settings=anneal_settings, problem_settings=config.problem, seed=seed,
                           batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
-                          model_sha256=(model_digest(model_path, bike_fit=fit, peak_force_scale=config.peak_force_scale)
-                                        if simulator is None else None))
+                          model_sha256=(model_digest(model_path, bike_fit=fit, peak_force_scale=config.peak_force_scale,
+                                                     conditions=conditions) if simulator is None else None))
     except CheckpointMismatch as exc:
         raise UserInputError(f"{exc} (or --force to start over)", path=ck, key=exc.key) from None
     except ValueError as exc:
@@ -377,7 +400,7 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
                                   config_path, init_path, model_path)
     paths = write_optimize_results(out, result=result, criterion=crit, targets=targets, tracked=result.tracked,
                                    simulation=simulation, configuration=configuration, provenance=provenance,
-                                   bike_fit=fit_record, energetics=energetics)
+                                   bike_fit=fit_record, energetics=energetics, conditions=conditions_record)
     return OptimizeStageResult(result=result, paths=(*paths, ck), out_dir=out)
 
 
@@ -425,6 +448,31 @@ def _bike_fit(model_path, config: OptimizeConfig, raw_targets, config_path, /):
     values = {"hip_x_m": fit.hip_x_m, "hip_y_m": fit.hip_y_m, "crank_length_m": fit.crank_length_m}
     # None when the run rides the model file's own fit (the model and its digest are then the file's)
     return (None if values == model_fit else values), record
+
+
+def _conditions(model_path, config: OptimizeConfig, raw_targets, config_path, /):
+    """The cadence and brake power of this run (a dict for ``with_conditions``, None for the model file's own)
+    and its ``result.json`` record (values and sources).
+    """
+    from cyclecli.model.conditions import model_conditions, resolve_conditions
+    from cyclecli.model.model import load_model
+
+    c = config.conditions
+    model = load_model(model_path)
+    cond = resolve_conditions(model, source=c.source, targets_conditions=raw_targets.conditions,
+                              targets_path=raw_targets.path, cadence_rpm=c.cadence_rpm, power_W=c.power_W,
+                              config_path=config_path)
+    if not cond.cadence_rpm > config.problem.stall_cadence_rpm + config.problem.cadence_band_rpm:
+        raise UserInputError(f"cadence_rpm = {cond.cadence_rpm:g} rpm from {cond.sources['cadence_rpm']} is within "
+                             "the cadence band of the stall cadence ([problem] stall_cadence_rpm)",
+                             path=config_path or raw_targets.path, key="conditions.cadence_rpm")
+    logger.info("conditions: %.1f rpm (%s), %.1f W (%s)", cond.cadence_rpm, cond.sources["cadence_rpm"],
+                cond.power_W, cond.sources["power_W"])
+    values = cond.values()
+    own = model_conditions(model).values()
+    same = values == own and model.tables.initial_state.cadence_rpm == values["cadence_rpm"]
+    # None when the run rides the model file's own conditions (the model and its digest are then the file's)
+    return (None if same else values), cond.to_dict()
 
 
 def earlier_run_files(out_dir, /) -> list[Path]:
@@ -480,10 +528,11 @@ def _decide_resume(out: Path, ck: Path, mode: ResumeMode, /, *, force: bool) -> 
     return ck.exists()
 
 
-def model_digest(model_path=None, /, *, bike_fit: dict | None = None, peak_force_scale: float = 1.0) -> str:
+def model_digest(model_path=None, /, *, bike_fit: dict | None = None, peak_force_scale: float = 1.0,
+                 conditions: dict | None = None) -> str:
     """SHA-256 over the bytes of the model file (None: the shipped one), of the muscle file it names, of the
-    bike fit that overrides the file's (so that a resume at another fit is refused) and of the peak-force factor
-    when it is not 1.
+    bike fit and the conditions that override the file's (so that a resume at another fit or cadence is refused)
+    and of the peak-force factor when it is not 1.
 
     A missing or unreadable file gives the digest of what could be read; loading the model reports the error.
     """
@@ -502,6 +551,8 @@ def model_digest(model_path=None, /, *, bike_fit: dict | None = None, peak_force
         h.update(json.dumps({k: float(v) for k, v in sorted(bike_fit.items())}).encode())
     if peak_force_scale != 1.0:
         h.update(f"peak_force_scale={float(peak_force_scale)!r}".encode())
+    if conditions is not None:
+        h.update(json.dumps({"conditions": {k: float(v) for k, v in sorted(conditions.items())}}).encode())
     return h.hexdigest()
 
 

@@ -2,6 +2,12 @@
 
 Files (docs/design.md section 4, :mod:`cyclecli.io.simulation`): ``state_history.parquet``,
 ``last_revolution.parquet``, ``muscle_work.csv``, ``revolutions.csv`` and ``energetics.json``.
+
+By default the model rides its model file's bike fit and crank load. ``bike_fit_from`` / ``conditions_from``
+(``--bike-fit-from``, ``--conditions-from``) take the hip position and crank length, and the cadence and brake
+power, from a targets folder (what ``inverse-dynamics`` recorded, as ``cyclecli optimize`` takes them) or from an
+optimize result folder (what the optimisation rode, ``result.json``): with both from a result folder, its
+``excitations.toml`` is re-simulated exactly as it was optimised.
 """
 
 from __future__ import annotations
@@ -25,11 +31,18 @@ class SimulateConfig:
         Crank revolutions to simulate (1 to 100); the last one is reported on the crank-angle grid.
     integrator : Integrator, optional
         Default: the model file's (rk4 at 1 ms).
+    bike_fit_from : str, optional
+        Targets folder or optimize result folder whose bike fit the model rides (default: the model file's).
+    conditions_from : str, optional
+        Targets folder or optimize result folder whose cadence and brake power the model rides (default: the
+        model file's ``[crank_load]``).
     """
 
     model: str | None = dataclasses.field(default=None, metadata={"path": True})
     revolutions: int = 4
     integrator: Integrator | None = None
+    bike_fit_from: str | None = dataclasses.field(default=None, metadata={"path": True})
+    conditions_from: str | None = dataclasses.field(default=None, metadata={"path": True})
 
     def __post_init__(self):
         if isinstance(self.revolutions, bool) or not 1 <= int(self.revolutions) <= 100:
@@ -96,6 +109,21 @@ def run_simulate(inputs, /, *, out_dir=None, config: SimulateConfig | None = Non
         model_path = config.model or DEFAULT_MODEL_FILE
     else:
         model_path = model.source or DEFAULT_MODEL_FILE
+    fit = {"hip_x_m": model.tables.bicycle.hip_x_m, "hip_y_m": model.tables.bicycle.hip_y_m,
+           "crank_length_m": model.tables.bicycle.crank_length_m, "source": "model"}
+    conditions = None
+    if config.bike_fit_from is not None:
+        values, where = ride_of(config.bike_fit_from, model, "bike_fit")
+        try:
+            model = model.with_bike_fit(**values)
+        except UserInputError as exc:
+            raise UserInputError(f"the model cannot ride the bike fit {values} of {where}: {exc.detail}",
+                                 path=config.bike_fit_from, key="bike_fit_from") from None
+        fit = {**values, "source": where}
+    if config.conditions_from is not None:
+        values, where = ride_of(config.conditions_from, model, "conditions")
+        model = model.with_conditions(**values)
+        conditions = {**values, "source": where}
     integrator = None if config.integrator is None else Integrator(config.integrator).value
     result = simulate(model, pattern, revolutions=int(config.revolutions), integrator=integrator)
     energetics = revolution_energetics(model, result) if result.ok else None
@@ -105,9 +133,64 @@ def run_simulate(inputs, /, *, out_dir=None, config: SimulateConfig | None = Non
             excitations_path = write_excitations(pattern, Path(out_dir) / "excitations.toml",
                                                  header="excitations of a cyclecli.api.simulate call")
             paths.append(excitations_path)
-        b = model.tables.bicycle
-        fit = {"hip_x_m": b.hip_x_m, "hip_y_m": b.hip_y_m, "crank_length_m": b.crank_length_m, "source": "model"}
+        if conditions is not None:
+            fit = {**fit, "conditions": conditions}
         paths += write_simulation(result, out_dir, pattern=pattern, model_path=model_path,
                                   excitations_path=excitations_path, energetics=energetics, bike_fit=fit)
     return SimulateResult(result=result, energetics=energetics, pattern=pattern, model=model, paths=tuple(paths),
                           out_dir=None if out_dir is None else Path(out_dir))
+
+
+def ride_of(folder, model, what: str, /) -> tuple[dict, str]:
+    """The bike fit (``what = "bike_fit"``) or the conditions (``"conditions"``) recorded in a folder, and a phrase
+    naming where they came from.
+
+    Parameters
+    ----------
+    folder : path-like
+        An optimize result folder (``result.json``: what the optimisation rode) or a targets folder
+        (``targets.parquet``: what ``cyclecli optimize`` would ride by default,
+        :func:`cyclecli.model.bikefit.resolve_bike_fit`, :func:`cyclecli.model.conditions.resolve_conditions`).
+    model : BicycleRiderModel
+        Supplies the values a targets folder does not record (with a warning).
+
+    Returns
+    -------
+    values : dict
+        ``hip_x_m``, ``hip_y_m``, ``crank_length_m`` or ``cadence_rpm``, ``power_W``.
+    where : str
+
+    Raises
+    ------
+    UserInputError
+        Neither kind of folder, or a result whose ``result.json`` lacks the record.
+    """
+    import json
+
+    from cyclecli.model.bikefit import FIT_KEYS, resolve_bike_fit
+    from cyclecli.model.conditions import resolve_conditions
+
+    folder = Path(folder)
+    key = f"{what}_from"
+    keys = FIT_KEYS if what == "bike_fit" else ("cadence_rpm", "power_W")
+    result_json = folder / "result.json"
+    if result_json.is_file():
+        try:
+            rec = json.loads(result_json.read_text(encoding="utf-8")).get(what)
+        except (OSError, ValueError, AttributeError) as exc:
+            raise UserInputError(f"cannot read the optimize result ({exc})", path=result_json, key=key) from None
+        if not isinstance(rec, dict) or not all(isinstance(rec.get(k), (int, float)) for k in keys):
+            raise UserInputError(f"the result records no {what} ({', '.join(keys)}; written by an older cyclecli)",
+                                 path=result_json, key=what)
+        return {k: float(rec[k]) for k in keys}, f"optimize result {result_json}"
+    if (folder / "targets.parquet").is_file():
+        from cyclecli.io.targets import read_targets
+
+        t = read_targets(folder)
+        if what == "bike_fit":
+            fit = resolve_bike_fit(model, targets_fit=t.bike_fit)
+            return {k: getattr(fit, k) for k in keys}, f"targets {t.path}"
+        cond = resolve_conditions(model, targets_conditions=t.conditions, targets_path=t.path)
+        return cond.values(), f"targets {t.path}"
+    raise UserInputError("expected an optimize result folder (result.json) or a targets folder (targets.parquet)",
+                         path=folder, key=key)

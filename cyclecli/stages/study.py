@@ -96,8 +96,8 @@ def run_initial_state(result_dir, /, *, out_dir, config: InitialStateConfig) -> 
     Parameters
     ----------
     result_dir : path-like
-        Optimisation result folder (``excitations.toml``, ``result.json``: its model, revolutions and peak-force
-        factor are used).
+        Optimisation result folder (``excitations.toml``, ``result.json``: its model, revolutions, peak-force
+        factor, bike fit and conditions are used).
     out_dir : path-like
         Writes ``initial_state.csv`` (state, quantity, max_abs_difference, unit, range_of_default,
         relative_difference) and ``initial_state.md``.
@@ -115,11 +115,17 @@ def run_initial_state(result_dir, /, *, out_dir, config: InitialStateConfig) -> 
     from cyclecli.optimize.parallel import ModelBatchSimulator
 
     result_dir = Path(result_dir)
-    cfg = _result_json(result_dir).get("configuration", {})
+    rec = _result_json(result_dir)
+    cfg = rec.get("configuration", {})
     model_path = cfg.get("model") or None
     revolutions = int(cfg.get("revolutions", 4))
+    # the bike fit and conditions the optimisation rode (results written before they were recorded: the file's)
+    ride = {what: {k: float(r[k]) for k in keys} for what, keys in (("bike_fit", ("hip_x_m", "hip_y_m",
+                                                                                  "crank_length_m")),
+                                                                    ("conditions", ("cadence_rpm", "power_W")))
+            if isinstance(r := rec.get(what), dict) and all(isinstance(r.get(k), (int, float)) for k in keys)}
     sim_src = ModelBatchSimulator(model_path, revolutions=revolutions,
-                                  peak_force_scale=float(cfg.get("peak_force_scale", 1.0)))
+                                  peak_force_scale=float(cfg.get("peak_force_scale", 1.0)), **ride)
     model, cm = sim_src.model, sim_src.compiled
     pattern = read_excitations(result_dir / "excitations.toml")
     states = [{"name": "default"}, *[dict(s) for s in config.states]]
