@@ -169,14 +169,15 @@ class ActivationTable:
 class MusclesTable:
     """Where the musculotendon data live, and which of its parameter tables and curves the model uses.
 
-    ``parameter_set``: ``neptune_hull_1998`` (NH98 Table 1, the default), ``delp1990`` (Delp et al. 1990
-    lumped) or ``nh98_forces_delp_lengths`` (Table 1 forces and pennation, delp1990 lengths); ``muscle_curves``:
-    ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the default) or ``thelen2003``.
-    Curve constants (v_max, force-velocity, damping, knots) come from the data file.
+    ``parameter_set`` (required: no code default, since the sets ride very differently and a silent fallback
+    would hide which one a model file uses): ``neptune_hull_1998`` (NH98 Table 1), ``delp1990`` (Delp et al.
+    1990 lumped) or ``nh98_forces_delp_lengths`` (Table 1 forces and pennation, delp1990 lengths);
+    ``muscle_curves``: ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the default) or
+    ``thelen2003``. Curve constants (v_max, force-velocity, damping, knots) come from the data file.
     """
 
     file: str
-    parameter_set: ParameterSet = ParameterSet.NEPTUNE_HULL_1998
+    parameter_set: ParameterSet
     muscle_curves: CurveSet = CurveSet.SIMM_SCHUTTE1993
 
 
@@ -261,6 +262,17 @@ class BicycleRiderModel:
         """Crank arm length."""
         return self.tables.bicycle.crank_length_m
 
+    def muscle_set(self):
+        """The musculotendon parameters the model rides (one leg): the ``[muscles] parameter_set`` table of its
+        muscle data file, lengths scaled by ``[rider] geometry_scale``. The one reader of that choice
+        (:func:`cyclecli.model.simulate.compile_model`, the OpenSim export).
+        """
+        from cyclecli.model.musculotendon.data import MuscleSet
+
+        m = self.tables.muscles
+        return MuscleSet.from_parameter_set(m.parameter_set, geometry_scale=self.tables.rider.geometry_scale,
+                                            path=self.muscle_file)
+
     def with_bike_fit(self, *, hip_x_m: float | None = None, hip_y_m: float | None = None,
                       crank_length_m: float | None = None) -> "BicycleRiderModel":
         """A copy riding another bicycle fit: hip joint centre relative to the crank centre and crank length.
@@ -273,6 +285,23 @@ class BicycleRiderModel:
         changes = {k: float(v) for k, v in (("hip_x_m", hip_x_m), ("hip_y_m", hip_y_m),
                                             ("crank_length_m", crank_length_m)) if v is not None}
         return self.replace(bicycle=dataclasses.replace(b, **changes))
+
+    def with_conditions(self, *, cadence_rpm: float | None = None, power_W: float | None = None) -> "BicycleRiderModel":
+        """A copy riding another cadence and brake power (:mod:`cyclecli.model.conditions`).
+
+        ``power_W`` is the brake power of both legs (``[crank_load] target_power_W``); ``cadence_rpm`` sets the
+        load's reference cadence and the initial cadence (the rider starts at the cadence it is to keep). None
+        keeps the model file's value; equal values give an equal model.
+        """
+        t = self.tables
+        load, init = {}, {}
+        if power_W is not None:
+            load["target_power_W"] = float(power_W)
+        if cadence_rpm is not None:
+            load["reference_cadence_rpm"] = float(cadence_rpm)
+            init["cadence_rpm"] = float(cadence_rpm)
+        return self.replace(crank_load=dataclasses.replace(t.crank_load, **load),
+                            initial_state=dataclasses.replace(t.initial_state, **init))
 
     def replace(self, **changes) -> "BicycleRiderModel":
         """A copy with some tables replaced, e.g. ``model.replace(friction=FrictionTable(0, 0, 0))``."""
@@ -299,6 +328,10 @@ def load_model(path=None, /) -> BicycleRiderModel:
     """
     path = DEFAULT_MODEL_FILE if path is None else Path(path)
     raw = load_toml(path)
+    if isinstance(raw.get("muscles"), dict) and "parameter_set" not in raw["muscles"]:
+        raise UserInputError("missing required key: name the musculotendon parameter table, one of "
+                             f"{', '.join(repr(p.value) for p in ParameterSet)} (there is no default)",
+                             path=path, key="muscles.parameter_set")
     tables = from_mapping(ModelFile, raw, source=path)
     muscle_file = Path(tables.muscles.file)
     if not muscle_file.is_absolute():
