@@ -26,6 +26,7 @@ COMMANDS = {
     "inverse-dynamics": ("cyclecli.cli.inverse_dynamics", "Joint moments and the tracking targets."),
     "simulate": ("cyclecli.cli.simulate", "Run the forward-dynamic bicycle-rider model."),
     "optimize": ("cyclecli.cli.optimize", "Find muscle excitations that track the targets (J1..J7)."),
+    "capacity": ("cyclecli.cli.capacity", "Muscle moment capacity vs the targets' joint moments."),
     "report": ("cyclecli.cli.report", "Table 2 and Figures 3-5 from optimisation results."),
     "run": ("cyclecli.cli.run", "Run a whole pipeline from a TOML file."),
     "export-opensim": ("cyclecli.cli.export_opensim", "The model and a result as OpenSim .osim/.sto/.mot files."),
