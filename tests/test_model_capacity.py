@@ -181,6 +181,43 @@ def test_unweighting_ankle_moment_equals_newton_euler_inverse_dynamics(compiled,
     assert np.abs(idr.hip_moment_Nm - cap.unweighting_Nm[:, 0]).max() < 0.1 * np.abs(cap.unweighting_Nm[:, 0]).max()
 
 
+@pytest.mark.parametrize("route", list(Route))
+def test_pedal_lift_is_consistent_and_its_sensitivities_match_finite_differences(compiled, cap, route):
+    import dataclasses
+
+    from cyclecli.model.capacity import pedal_lift
+
+    lift = cap.lifts[route]
+    rc = cap.routes[route]
+    ok = np.isfinite(lift.pedal_force_y_N)
+    assert ok.all()
+    # the optimum pattern's joint moments produce the optimum pedal force: -M(a) = tau_u + J_P^T F (linear model)
+    m = rc.passive_Nm + np.einsum("nm,nmj->nj", lift.activation, rc.full.moment_Nm - rc.passive.moment_Nm)
+    f = np.stack([lift.pedal_force_x_N, lift.pedal_force_y_N], axis=-1)
+    np.testing.assert_allclose(-m, cap.leg.torque_for_pedal_force(f), atol=1e-6)
+    # with the model's nonlinear equilibrium forces the same pattern gives nearly the same Fy
+    span = np.ptp(lift.pedal_force_y_N)
+    assert np.abs(lift.exact_pedal_force_N[:, 1] - lift.pedal_force_y_N).max() < 0.05 * span
+    # finite differences of the bound and passive sensitivities at the late upstroke (samples 27..32 of 36)
+    idx = slice(27, 33)
+    eps = 1e-3
+    for i in (1, 6, 9, 14):  # psoas, vastus lateralis, soleus, tibialis anterior
+        full = rc.full.moment_Nm.copy()
+        full[:, i] = rc.passive.moment_Nm[:, i] + (1.0 + eps) * (full[:, i] - rc.passive.moment_Nm[:, i])
+        stronger = dataclasses.replace(rc, full=dataclasses.replace(rc.full, moment_Nm=full))
+        fd = (pedal_lift(compiled, cap.leg, stronger, route=route).pedal_force_y_N - lift.pedal_force_y_N) / eps
+        np.testing.assert_allclose(fd[idx], lift.strength_gain_N[idx, i], rtol=1e-3, atol=1e-3)
+        pas = rc.passive.moment_Nm.copy()
+        pas[:, i] *= 1.0 - eps
+        full = rc.full.moment_Nm.copy()
+        full[:, i] -= eps * rc.passive.moment_Nm[:, i]  # the active part stays
+        weaker = dataclasses.replace(rc, passive_Nm=pas.sum(axis=1),
+                                     passive=dataclasses.replace(rc.passive, moment_Nm=pas),
+                                     full=dataclasses.replace(rc.full, moment_Nm=full))
+        fd = (pedal_lift(compiled, cap.leg, weaker, route=route).pedal_force_y_N - lift.pedal_force_y_N) / eps
+        np.testing.assert_allclose(fd[idx], lift.passive_gain_N[idx, i], rtol=1e-3, atol=1e-3)
+
+
 def test_cycle_kinematics_derivatives():
     th = np.arange(100) * 2.0 * math.pi / 100
     k = cycle_kinematics(th, 0.3 * np.sin(th), cadence_rad_s=2.0)
@@ -230,8 +267,8 @@ def test_the_stage_writes_tables_figure_and_warns(tmp_path, caplog):
     with caplog.at_level("WARNING", logger="cyclecli.stages.capacity"):
         result = run_capacity(targets, out_dir=out, config=CapacityConfig(bike_fit=BikeFitSource.MODEL))
     assert sorted(p.name for p in result.paths) == sorted(
-        ["capacity.parquet", "capacity.csv", "capacity_muscles.parquet", "capacity_shortfalls.csv", "capacity.png",
-         "capacity.pdf"])
+        ["capacity.parquet", "capacity.csv", "capacity_muscles.parquet", "capacity_pedal.csv",
+         "capacity_shortfalls.csv", "capacity.png", "capacity.pdf"])
     assert all(p.stat().st_size > 0 for p in result.paths)
     t = read_targets(targets)
     np.testing.assert_allclose(result.target_mean_Nm[:, 0], t.curve("hip_moment")[0])
@@ -248,7 +285,7 @@ def test_the_stage_writes_tables_figure_and_warns(tmp_path, caplog):
     assert any(line.startswith("hip") for line in lines)
     df, meta = read_table(out / "capacity.parquet", kind="capacity_joints", schema_version=1)
     assert set(df["joint"]) == set(JOINTS) and len(df) == 3 * 100
-    assert meta["parameter_set"] == str(load_model().tables.muscles.parameter_set)
+    assert meta["parameter_set"] == load_model().tables.muscles.parameter_set.value
     assert np.all(df["flexor_capacity_isometric_Nm"] <= df["extensor_capacity_isometric_Nm"])
     muscles, _ = read_table(out / "capacity_muscles.parquet", kind="capacity_muscles", schema_version=1)
     assert set(muscles["muscle"]) == set(MUSCLE_NAMES)

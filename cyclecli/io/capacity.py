@@ -6,6 +6,8 @@
 * ``capacity_muscles.parquet`` (kind ``capacity_muscles``, schema 1): one row per (right-leg muscle, crank-angle
   sample): musculotendon length and velocity, moment arms, fibre length / l_o and tendon force of each route at
   full and zero activation.
+* ``capacity_pedal.csv``: per crank-angle sample, the largest upward pedal force Fy the muscles can produce (all
+  joints at once, per route), the Fx of that optimum and the subjects' mean +- SD Fy.
 * ``capacity_shortfalls.csv``: one row per (route, demand, joint, side, crank-angle range) where a demanded
   moment lies beyond the capacity, with the muscles that set the limit.
 """
@@ -22,9 +24,10 @@ from cyclecli.io.tables import write_table
 JOINTS_FILE = "capacity.parquet"
 JOINTS_CSV = "capacity.csv"
 MUSCLES_FILE = "capacity_muscles.parquet"
+PEDAL_FILE = "capacity_pedal.csv"
 SHORTFALLS_FILE = "capacity_shortfalls.csv"
 FIGURE_STEM = "capacity"
-FILES = (JOINTS_FILE, JOINTS_CSV, MUSCLES_FILE, SHORTFALLS_FILE, f"{FIGURE_STEM}.png", f"{FIGURE_STEM}.pdf")
+FILES = (JOINTS_FILE, JOINTS_CSV, MUSCLES_FILE, PEDAL_FILE, SHORTFALLS_FILE, f"{FIGURE_STEM}.png", f"{FIGURE_STEM}.pdf")
 """Every file the command writes (the figure's two formats included)."""
 
 KIND_JOINTS = "capacity_joints"
@@ -38,18 +41,20 @@ def existing_capacity_files(out_dir, /) -> list[Path]:
     return [out / n for n in FILES if (out / n).exists()]
 
 
-def write_capacity_tables(out_dir, /, *, joints: pd.DataFrame, muscles: pd.DataFrame, shortfalls: pd.DataFrame,
-                          **metadata) -> list[Path]:
-    """Write the joint table (Parquet and CSV), the muscle table and the shortfalls, each atomically.
+def write_capacity_tables(out_dir, /, *, joints: pd.DataFrame, muscles: pd.DataFrame, pedal: pd.DataFrame,
+                          shortfalls: pd.DataFrame, **metadata) -> list[Path]:
+    """Write the joint table (Parquet and CSV), the muscle table, the pedal table and the shortfalls, each
+    atomically.
 
     ``metadata`` (JSON-serialisable: model, bike fit, cadence, provenance) goes into both Parquet files.
     Returns the paths written.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / JOINTS_FILE, out / JOINTS_CSV, out / MUSCLES_FILE, out / SHORTFALLS_FILE]
+    paths = [out / JOINTS_FILE, out / JOINTS_CSV, out / MUSCLES_FILE, out / PEDAL_FILE, out / SHORTFALLS_FILE]
     write_table(joints, paths[0], kind=KIND_JOINTS, schema_version=SCHEMA_VERSION, **metadata)
     write_text_atomic(paths[1], joints.to_csv(index=False, float_format="%.6g"))
     write_table(muscles, paths[2], kind=KIND_MUSCLES, schema_version=SCHEMA_VERSION, **metadata)
-    write_text_atomic(paths[3], shortfalls.to_csv(index=False, float_format="%.4g"))
+    write_text_atomic(paths[3], pedal.to_csv(index=False, float_format="%.6g"))
+    write_text_atomic(paths[4], shortfalls.to_csv(index=False, float_format="%.4g"))
     return paths

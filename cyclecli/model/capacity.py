@@ -327,12 +327,15 @@ class MomentCapacity:
         :class:`Route` -> :class:`RouteCapacity`.
     unweighting_Nm : ndarray, shape (n, 3)
         Joint moments for zero pedal force (``-tau_u``).
+    lifts : dict
+        :class:`Route` -> :class:`PedalLift`.
     """
 
     kinematics: CycleKinematics
     leg: LegCycle
     routes: dict
     unweighting_Nm: np.ndarray
+    lifts: dict
 
     def moment_for_pedal_force(self, pedal_force_xy_N, /) -> np.ndarray:
         """Joint moments (n, 3), positive in extension, that produce the pedal force (n, 2) at these kinematics."""
@@ -354,7 +357,86 @@ def moment_capacity(cm, kinematics: CycleKinematics, /) -> MomentCapacity:
                          f"{np.degrees(kinematics.crank_angle_rad[bad]):.1f} deg "
                          f"(residual {leg.loop_residual_m[bad]:.2e} m)")
     routes = {r: route_capacity(cm, leg, route=r) for r in Route}
-    return MomentCapacity(kinematics=kinematics, leg=leg, routes=routes, unweighting_Nm=-leg.unweighting_torque_Nm)
+    lifts = {r: pedal_lift(cm, leg, routes[r], route=r) for r in Route}
+    return MomentCapacity(kinematics=kinematics, leg=leg, routes=routes, unweighting_Nm=-leg.unweighting_torque_Nm,
+                          lifts=lifts)
+
+
+@dataclasses.dataclass(frozen=True)
+class PedalLift:
+    """The most upward pedal force the leg's muscles can produce at each sample, all joints at once.
+
+    Attributes
+    ----------
+    pedal_force_y_N : ndarray, shape (n,)
+        Largest Fy (foot on pedal, up positive) of any activation pattern in [0, 1], with the moments linear in
+        activation between the passive and the full-activation moment of each muscle (rigid-tendon reading); NaN
+        where no pattern can hold the pedal angle's equation.
+    pedal_force_x_N : ndarray, shape (n,)
+        Fx of that optimum.
+    activation : ndarray, shape (n, 15)
+        The optimal pattern (right-leg muscles, ``MUSCLE_NAMES`` order).
+    exact_pedal_force_N : ndarray, shape (n, 2)
+        The pedal force of that pattern with the model's equilibrium forces (not linearised): the least-squares
+        pedal force of :func:`cyclecli.model.dynamics.pedal_force` for the exact muscle torques.
+    strength_gain_N : ndarray, shape (n, 15)
+        dFy_max / d(upper activation bound) of each muscle (the programme's bound marginals): the Fy gained per
+        one more full-activation active moment of that muscle (e.g. doubling its active force), locally.
+    passive_gain_N : ndarray, shape (n, 15)
+        Change of Fy_max if that muscle's passive moment were removed (equality marginals times the passive
+        moment), locally.
+    """
+
+    pedal_force_y_N: np.ndarray
+    pedal_force_x_N: np.ndarray
+    activation: np.ndarray
+    exact_pedal_force_N: np.ndarray
+    strength_gain_N: np.ndarray
+    passive_gain_N: np.ndarray
+
+
+def pedal_lift(cm, leg: LegCycle, capacity: RouteCapacity, /, *, route: Route) -> PedalLift:
+    r"""Largest upward pedal force at each sample: a linear programme over the activations.
+
+    Notes
+    -----
+    Joint moments (positive in extension) of a pattern ``a``: :math:`M(a) = P + \sum_m a_m (M^{full}_m -
+    M^{pas}_m)`; the pedal force F they produce at these kinematics satisfies
+    :math:`-M(a) = \tau_u + J_P^T F` (three equations: two fix F, the third is the foot's rotation about the
+    pedal spindle). Maximise :math:`F_y` over :math:`a \in [0, 1]^{15}` and free F. All three joints are served
+    by one pattern, so a biarticular muscle cannot count at both joints where its two moments conflict.
+    """
+    from scipy.optimize import linprog
+
+    n = leg.mt_length_m.shape[0]
+    delta = capacity.full.moment_Nm - capacity.passive.moment_Nm  # (n, 15, 3)
+    fy, fx = np.full(n, np.nan), np.full(n, np.nan)
+    act = np.full((n, N_MUS_LEG), np.nan)
+    strength, passive = np.full((n, N_MUS_LEG), np.nan), np.full((n, N_MUS_LEG), np.nan)
+    cost = np.zeros(N_MUS_LEG + 2)
+    cost[-1] = -1.0  # maximise Fy
+    bounds = [(0.0, 1.0)] * N_MUS_LEG + [(None, None), (None, None)]
+    for i in range(n):
+        a_eq = np.hstack([delta[i].T, leg.pedal_jacobian_m[i].T])  # (3, 17): M(a) + J_P^T F = -tau_u - P
+        b_eq = -leg.unweighting_torque_Nm[i] - capacity.passive_Nm[i]
+        sol = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+        if sol.status == 0:
+            act[i] = np.clip(sol.x[:N_MUS_LEG], 0.0, 1.0)
+            fx[i], fy[i] = sol.x[N_MUS_LEG], sol.x[N_MUS_LEG + 1]
+            # the objective is -Fy: marginals are d(-Fy)/d(bound) and d(-Fy)/d(b_eq)
+            strength[i] = -sol.upper.marginals[:N_MUS_LEG]
+            # removing muscle m's passive moment p_m raises b_eq by p_m
+            passive[i] = -capacity.passive.moment_Nm[i] @ sol.eqlin.marginals
+    ok = np.isfinite(fy)
+    exact = np.full((n, 2), np.nan)
+    if ok.any():
+        m = muscle_forces(cm, leg, np.where(ok[:, None], act, 0.0), route=route).moment_Nm.sum(axis=1)
+        jp = leg.pedal_jacobian_m
+        rhs = np.einsum("nci,ni->nc", jp, -m - leg.unweighting_torque_Nm)
+        f = np.linalg.solve(np.einsum("nci,ndi->ncd", jp, jp), rhs[:, :, None])[:, :, 0]
+        exact[ok] = f[ok]
+    return PedalLift(pedal_force_y_N=fy, pedal_force_x_N=fx, activation=act, exact_pedal_force_N=exact,
+                     strength_gain_N=strength, passive_gain_N=passive)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -400,7 +482,7 @@ def shortfalls(crank_angle_deg, demand_Nm, extensor_Nm, flexor_Nm, /, *, demand:
     for j, joint in enumerate(JOINTS):
         for side, excess in (("extensor", d[:, j] - e[:, j]), ("flexor", f[:, j] - d[:, j])):
             cap = e[:, j] if side == "extensor" else f[:, j]
-            for run in _periodic_runs(excess > 0.0):
+            for run in periodic_runs(excess > 0.0):
                 k = run[int(np.argmax(excess[run]))]
                 found.append(Shortfall(joint=joint, side=side, demand=demand, start_deg=float(deg[run[0]]),
                                        end_deg=float(deg[run[-1]]), worst_Nm=float(excess[k]),
@@ -409,7 +491,7 @@ def shortfalls(crank_angle_deg, demand_Nm, extensor_Nm, flexor_Nm, /, *, demand:
     return found
 
 
-def _periodic_runs(mask, /) -> list[np.ndarray]:
+def periodic_runs(mask, /) -> list[np.ndarray]:
     """Index arrays of the runs of True in a periodic boolean array."""
     mask = np.asarray(mask, dtype=bool)
     n = mask.size

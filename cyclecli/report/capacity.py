@@ -20,7 +20,7 @@ def _closed(a, v):
     return np.append(a, a[0] + 360.0), np.append(v, v[:1], axis=0)
 
 
-def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, formats=("png", "pdf"), note: str = ""):
+def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, pedal: dict, formats=("png", "pdf"), note: str = ""):
     """Capacity band, passive moment, targets and unweighting moment per joint vs crank angle.
 
     Parameters
@@ -33,6 +33,9 @@ def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, formats=("png", "
         targets' mean pedal force) and, optionally, ``shortfall`` (bool: the target lies beyond the band).
     stem : path-like
         Output path without extension.
+    pedal : dict
+        Arrays (n,), N: ``max_shortening``, ``max_isometric`` (largest upward pedal force Fy of any activation
+        pattern), ``target_mean``, ``target_sd`` (subjects' Fy).
     formats : tuple of str
     note : str
         Appended to the caption (model, bike fit, cadence).
@@ -46,13 +49,14 @@ def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, formats=("png", "
                "edge) or extensor (upper edge) muscles of the joint at full activation, the others passive, fibres "
                "at the cycle's velocity; dashed: isometric. Green: all muscles passive. Grey: subjects' mean ± 1 SD. "
                "Orange: moment for zero pedal force (unweighting). Purple dotted: the model's moment for the "
-               "subjects' mean pedal force. Red ticks: target beyond the band. Moments positive in extension "
+               "subjects' mean pedal force. Red ticks: target beyond the band. Bottom: the largest upward pedal force "
+               "of any activation pattern (all joints at once) against the subjects' Fy. Moments positive in extension "
                "(ankle: plantarflexion); crank angle 0 = TDC." + (" " + note if note else ""))
-    width, height = style.DOUBLE_COLUMN_IN, 7.6
+    width, height = style.DOUBLE_COLUMN_IN, 9.4
     a0 = np.asarray(crank_angle_deg, dtype=float)
     with style.new_figure(width, height) as fig:
         sub = _caption_panel(fig, caption, width)
-        axes = sub.subplots(len(JOINT_LABELS), 1, sharex=True)
+        axes = sub.subplots(len(JOINT_LABELS) + 1, 1, sharex=True)
         for k, (joint, label) in enumerate(JOINT_LABELS.items()):
             ax = axes[k]
             c = curves[joint]
@@ -83,8 +87,22 @@ def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, formats=("png", "
             ax.axhline(0.0, color="black", linewidth=0.5, alpha=0.5)
             ax.set_ylabel(f"{label} (N m)\n<- flexor | extensor ->" if joint != "ankle"
                           else f"{label} (N m)\n<- dorsi | plantar ->")
-            style.style_crank_axis(ax, label=k == len(JOINT_LABELS) - 1)
+            style.style_crank_axis(ax, label=False)
             if k == 0:
                 ax.legend(loc="upper right", ncol=3, frameon=False, fontsize=6.0)
+        ax = axes[-1]
+        _, m = _closed(a0, pedal["target_mean"])
+        _, s = _closed(a0, pedal["target_sd"])
+        ax.fill_between(a, m - s, m + s, color=style.TARGET_COLOUR, alpha=style.TARGET_BAND_ALPHA, linewidth=0,
+                        label="subjects ± 1 SD")
+        ax.plot(a, m, color=style.TARGET_COLOUR, linewidth=1.0, label="subjects' mean Fy")
+        _, v = _closed(a0, pedal["max_shortening"])
+        ax.plot(a, v, color=style.OKABE_ITO[0], linewidth=1.3, label="largest Fy (cycle's velocity)")
+        _, v = _closed(a0, pedal["max_isometric"])
+        ax.plot(a, v, color=style.OKABE_ITO[0], linestyle="--", linewidth=0.9, label="largest Fy (isometric)")
+        ax.axhline(0.0, color="black", linewidth=0.5, alpha=0.5)
+        ax.set_ylabel("Pedal force Fy (N)\n<- down | up ->")
+        ax.legend(loc="upper right", ncol=2, frameon=False, fontsize=6.0)
+        style.style_crank_axis(ax, label=True)
         paths = style.save(fig, stem, formats=formats)
     return paths, caption

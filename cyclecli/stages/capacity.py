@@ -156,22 +156,36 @@ def run_capacity(inputs, /, *, out_dir, config: CapacityConfig | None = None) ->
     sd = np.stack([targets.curve(f"{j}_moment")[1] for j in JOINTS], axis=-1)
     force = np.stack([targets.curve("pedal_force_x")[0], targets.curve("pedal_force_y")[0]], axis=-1)
     pedal_moment = cap.moment_for_pedal_force(force)
-    table = _shortfall_table(cap, deg, {"target": mean, "unweighting": cap.unweighting_Nm})
+    fy_mean, fy_sd = targets.curve("pedal_force_y")
+    table = pd.concat([_shortfall_table(cap, deg, {"target": mean, "unweighting": cap.unweighting_Nm}),
+                       _lift_shortfalls(cap, deg, fy_mean)], ignore_index=True)
     for row in table[table["route"] == WARNING_ROUTE].itertuples():
+        if row.joint == "pedal":
+            logger.warning("pedal Fy: the targets ask for more upward force than the muscles can produce at %s deg, "
+                           "by up to %.1f N at %.1f deg (asked %.1f N, can %.1f N); largest gains: %s",
+                           _range_text(row.start_deg, row.end_deg), row.worst_Nm, row.worst_at_deg, row.demand_Nm,
+                           row.capacity_Nm, row.limiting_muscles)
+            continue
         logger.warning("%s %s: %s moment beyond the %s capacity at %s deg, by up to %.1f N m at %.1f deg "
                        "(asked %.1f, can %.1f); limited by %s", row.joint, row.side, row.demand, row.side,
                        _range_text(row.start_deg, row.end_deg), row.worst_Nm, row.worst_at_deg, row.demand_Nm,
                        row.capacity_Nm, row.limiting_muscles)
     joints = _joint_table(cap, deg, mean, sd, pedal_moment)
     muscles = _muscle_table(cap, deg)
+    pedal = _pedal_table(cap, deg, fy_mean, fy_sd)
     model_path = config.model or DEFAULT_MODEL_FILE
     meta = {"model": str(model_path), "muscle_file": str(model.muscle_file),
-            "parameter_set": str(model.tables.muscles.parameter_set), "bike_fit": fit.to_dict(),
+            "parameter_set": _name(model.tables.muscles.parameter_set), "bike_fit": fit.to_dict(),
             "cadence_rpm": cadence_rpm, "targets": str(targets.path), "routes": [r.value for r in Route]}
-    paths = _write(out, joints, muscles, table, meta, cap, deg, mean, sd, pedal_moment, fit, cadence_rpm)
+    paths = _write(out, joints, muscles, pedal, table, meta, cap, deg, mean, sd, pedal_moment, fit, cadence_rpm)
     return CapacityResult(capacity=cap, crank_angle_deg=deg, target_mean_Nm=mean, target_sd_Nm=sd,
                           pedal_force_moment_Nm=pedal_moment, shortfalls=table, bike_fit=fit, cadence_rpm=cadence_rpm,
                           paths=tuple(paths), out_dir=out)
+
+
+def _name(value) -> str:
+    """An enum's value, or the text of anything else."""
+    return str(getattr(value, "value", value))
 
 
 def _range_text(start, end):
@@ -219,6 +233,41 @@ def _shortfall_table(cap, deg, demands: dict) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=cols)
 
 
+def _lift_shortfalls(cap, deg, fy_mean) -> pd.DataFrame:
+    """Rows of the shortfall table (joint ``pedal``, side ``lift``) where the subjects' mean Fy is above the
+    largest Fy the muscles can produce, with the largest gains of the programme's sensitivities.
+    """
+    from cyclecli.model.capacity import periodic_runs
+
+    rows = []
+    for route, lift in cap.lifts.items():
+        fy = lift.pedal_force_y_N
+        excess = np.where(np.isfinite(fy), fy_mean - fy, np.inf)
+        for run in periodic_runs(excess > 0.0):
+            k = run[int(np.argmax(excess[run]))]
+            gains = [(f"{MUSCLE_NAMES[i]} stronger", lift.strength_gain_N[k, i]) for i in range(len(MUSCLE_NAMES))]
+            gains += [(f"{MUSCLE_NAMES[i]} not passive", lift.passive_gain_N[k, i]) for i in range(len(MUSCLE_NAMES))]
+            gains = sorted((g for g in gains if np.isfinite(g[1]) and g[1] > 0.5), key=lambda g: -g[1])
+            text = "; ".join(f"{name} +{v:.0f} N" for name, v in gains[:2 * LIMITING_MUSCLES]) or "none"
+            rows.append({"route": route.value, "joint": "pedal", "side": "lift", "demand": "target_fy",
+                         "start_deg": float(deg[run[0]]), "end_deg": float(deg[run[-1]]),
+                         "worst_Nm": float(excess[k]), "worst_at_deg": float(deg[k]),
+                         "demand_Nm": float(fy_mean[k]), "capacity_Nm": float(fy[k]), "limiting_muscles": text})
+    return pd.DataFrame(rows, columns=["route", "joint", "side", "demand", "start_deg", "end_deg", "worst_Nm",
+                                       "worst_at_deg", "demand_Nm", "capacity_Nm", "limiting_muscles"])
+
+
+def _pedal_table(cap, deg, fy_mean, fy_sd) -> pd.DataFrame:
+    cols = {"crank_angle_deg": deg}
+    for route, lift in cap.lifts.items():
+        cols[f"max_pedal_force_y_{route.value}_N"] = lift.pedal_force_y_N
+        cols[f"pedal_force_x_at_max_{route.value}_N"] = lift.pedal_force_x_N
+        cols[f"exact_max_pedal_force_y_{route.value}_N"] = lift.exact_pedal_force_N[:, 1]
+    cols["target_pedal_force_y_mean_N"] = np.asarray(fy_mean, dtype=float)
+    cols["target_pedal_force_y_sd_N"] = np.asarray(fy_sd, dtype=float)
+    return pd.DataFrame(cols)
+
+
 def _joint_table(cap, deg, mean, sd, pedal_moment) -> pd.DataFrame:
     from cyclecli.model.capacity import JOINTS, Route
 
@@ -257,16 +306,20 @@ def _muscle_table(cap, deg) -> pd.DataFrame:
                 cols[f"tendon_force_{route.value}_{state}_N"] = mf.tendon_force_N[:, i]
                 cols[f"active_fiber_force_{route.value}_{state}_N"] = mf.active_force_N[:, i]
                 cols[f"passive_fiber_force_{route.value}_{state}_N"] = mf.passive_force_N[:, i]
+            lift = cap.lifts[route]
+            cols[f"activation_max_lift_{route.value}"] = lift.activation[:, i]
+            cols[f"lift_strength_gain_{route.value}_N"] = lift.strength_gain_N[:, i]
+            cols[f"lift_passive_gain_{route.value}_N"] = lift.passive_gain_N[:, i]
         frames.append(pd.DataFrame(cols))
     return pd.concat(frames, ignore_index=True)
 
 
-def _write(out, joints, muscles, table, meta, cap, deg, mean, sd, pedal_moment, fit, cadence_rpm):
+def _write(out, joints, muscles, pedal, table, meta, cap, deg, mean, sd, pedal_moment, fit, cadence_rpm):
     from cyclecli.io.capacity import FIGURE_STEM, write_capacity_tables
     from cyclecli.model.capacity import JOINTS, Route
     from cyclecli.report.capacity import capacity_figure
 
-    paths = write_capacity_tables(out, joints=joints, muscles=muscles, shortfalls=table, **meta)
+    paths = write_capacity_tables(out, joints=joints, muscles=muscles, pedal=pedal, shortfalls=table, **meta)
     iso, sh = cap.routes[Route.ISOMETRIC], cap.routes[Route.SHORTENING]
     curves = {}
     for j, joint in enumerate(JOINTS):
@@ -278,7 +331,11 @@ def _write(out, joints, muscles, table, meta, cap, deg, mean, sd, pedal_moment, 
                          "shortfall": beyond}
     note = (f"Muscle set {meta['parameter_set']}; hip ({fit.hip_x_m:.3f}, {fit.hip_y_m:.3f}) m from the crank "
             f"centre, crank {fit.crank_length_m:.3f} m; {cadence_rpm:.0f} rpm.")
-    fig_paths, _ = capacity_figure(deg, curves, out / FIGURE_STEM, note=note)
+    lift = {f"{r.value}": cap.lifts[r].pedal_force_y_N for r in Route}
+    fig_paths, _ = capacity_figure(deg, curves, out / FIGURE_STEM, note=note,
+                                   pedal={"max_isometric": lift["isometric"], "max_shortening": lift["shortening"],
+                                          "target_mean": pedal["target_pedal_force_y_mean_N"].to_numpy(),
+                                          "target_sd": pedal["target_pedal_force_y_sd_N"].to_numpy()})
     return [*paths, *fig_paths]
 
 
