@@ -283,6 +283,7 @@ def test_the_stage_writes_tables_figure_and_warns(tmp_path, caplog):
     lines = []
     show(result, say=lines.append)
     assert any(line.startswith("hip") for line in lines)
+    assert any(line.startswith("pedal Fy") for line in lines) == (result.shortfalls["joint"] == "pedal").any()
     df, meta = read_table(out / "capacity.parquet", kind="capacity_joints", schema_version=1)
     assert set(df["joint"]) == set(JOINTS) and len(df) == 3 * 100
     assert meta["parameter_set"] == load_model().tables.muscles.parameter_set.value

@@ -189,7 +189,10 @@ def _name(value) -> str:
 
 
 def _range_text(start, end):
-    return f"{start:.0f}-{end:.0f}" if start != end else f"{start:.0f}"
+    """``a-b`` of a crank-angle range on the periodic grid; a range ending at 0 deg ends at 360."""
+    if start == end:
+        return f"{start:.0f}"
+    return f"{start:.0f}-{360.0 if end == 0.0 else end:.0f}"
 
 
 def _limiting(cap, route, joint_index, side, k):
@@ -356,3 +359,7 @@ def show(result: CapacityResult, /, *, say) -> None:
             for r in rows.itertuples():
                 say(f"{joint:5s} {r.side:8s} {demand:11s} short at {_range_text(r.start_deg, r.end_deg):>7s} deg: "
                     f"up to {r.worst_Nm:5.1f} N m at {r.worst_at_deg:5.1f} deg")
+    for r in t[t["joint"] == "pedal"].itertuples():
+        say(f"pedal Fy: the subjects' mean is above the largest upward force at {_range_text(r.start_deg, r.end_deg)} "
+            f"deg: by up to {r.worst_Nm:.0f} N at {r.worst_at_deg:.1f} deg (asked {r.demand_Nm:.0f} N, can "
+            f"{r.capacity_Nm:.0f} N)")
