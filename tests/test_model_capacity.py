@@ -260,7 +260,7 @@ def test_the_stage_writes_tables_figure_and_warns(tmp_path, caplog):
     from cyclecli.io.tables import read_table
     from cyclecli.io.targets import read_targets
     from cyclecli.model.bikefit import BikeFitSource
-    from cyclecli.stages.capacity import CapacityConfig, run_capacity, show
+    from cyclecli.stages.capacity import CapacityConfig, run_capacity, summary_lines
 
     targets = _targets_asking_too_much(tmp_path / "targets")
     out = tmp_path / "cap"
@@ -280,8 +280,7 @@ def test_the_stage_writes_tables_figure_and_warns(tmp_path, caplog):
     assert len(hip_rows) >= 1 and (hip_rows["worst_Nm"] > 0).all()
     warned = [m for m in (r.getMessage() for r in caplog.records) if m.startswith("hip ") and "target moment" in m]
     assert len(warned) == (hip_rows["route"] == "shortening").sum() >= 1
-    lines = []
-    show(result, say=lines.append)
+    lines = summary_lines(result)
     assert any(line.startswith("hip") for line in lines)
     assert any(line.startswith("pedal Fy") for line in lines) == (result.shortfalls["joint"] == "pedal").any()
     df, meta = read_table(out / "capacity.parquet", kind="capacity_joints", schema_version=1)
@@ -325,3 +324,23 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith("error:"), res.output
     assert "Traceback" not in res.output
     assert not out.exists()
+
+
+def test_the_pipeline_runs_the_capacity_stage_and_skips_it_when_up_to_date(tmp_path):
+    from fixtures_results import write_targets
+
+    from cyclecli.cli.main import cli
+
+    write_targets(tmp_path / "targets")
+    p = tmp_path / "cap.toml"
+    p.write_text('[pipeline]\nname = "cap"\noutput_dir = "out"\n\n[capacity]\ntargets = "targets"\n'
+                 'bike_fit = "model"\n')
+    first = CliRunner().invoke(cli, ["run", str(p)])
+    assert first.exit_code == 0, first.output
+    assert "[1/1] capacity: done" in first.output and "moment capacity at 90 rpm" in first.output
+    assert (tmp_path / "out" / "capacity" / "capacity.png").exists()
+    again = CliRunner().invoke(cli, ["run", str(p)])
+    assert again.exit_code == 0 and "up to date, skipped" in again.output
+    p.write_text(p.read_text() + "force = true\n")  # set by the pipeline itself
+    bad = CliRunner().invoke(cli, ["run", str(p)])
+    assert bad.exit_code == 2 and "capacity.force" in bad.output and len(bad.output.strip().splitlines()) == 1

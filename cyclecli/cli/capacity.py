@@ -28,10 +28,19 @@ def command(targets_dir, out_dir, model, cadence_rpm, bike_fit, force):
 
     TARGETS_DIR is the output folder of `cyclecli inverse-dynamics`.
     """
-    from cyclecli.cli._common import say, say_wrote
-    from cyclecli.stages.capacity import CapacityConfig, run_capacity, show
+    from cyclecli.stages.capacity import CapacityConfig, run_capacity
 
     config = CapacityConfig(model=model, cadence_rpm=cadence_rpm, bike_fit=BikeFitSource(bike_fit), force=force)
-    result = run_capacity(targets_dir, out_dir=out_dir, config=config)
-    show(result, say=say)
-    say_wrote(*result.paths)
+    show(run_capacity(targets_dir, out_dir=out_dir, config=config))
+
+
+def show(result, /, *, rename=None) -> None:
+    """Show what :func:`cyclecli.stages.capacity.run_capacity` found and wrote (``rename`` maps a written path to
+    its final name; ``cyclecli run`` uses it).
+    """
+    from cyclecli.cli._common import say, say_wrote
+    from cyclecli.stages.capacity import summary_lines
+
+    for line in summary_lines(result):
+        say(line)
+    say_wrote(*map(rename or (lambda p: p), result.paths))

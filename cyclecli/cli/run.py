@@ -13,6 +13,7 @@ PRESENTERS = {
     "sample_data": "cyclecli.cli.sample_data",
     "process": "cyclecli.cli.process",
     "inverse_dynamics": "cyclecli.cli.inverse_dynamics",
+    "capacity": "cyclecli.cli.capacity",
     "optimize": "cyclecli.cli.optimize",
     "report": "cyclecli.cli.report",
 }

@@ -13,6 +13,8 @@ of :data:`STAGE_ORDER` and every stage is optional::
     [inverse_dynamics]
     emg_timing = "../sample_data/emg_timing.csv"
 
+    [capacity]                            # optional: cyclecli capacity on the targets (docs/muscle-model.md)
+
     [optimize]
     criteria = ["J6", "J7"]               # J1..J7, or paths of user-defined criterion TOML files
     maxevl = 3000                         # any option of `cyclecli optimize`, spelled as its Python name
@@ -36,7 +38,7 @@ from pathlib import Path
 from cyclecli.config import from_mapping, load_toml
 from cyclecli.errors import UserInputError
 
-STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "optimize", "report", "study")
+STAGE_ORDER = ("sample_data", "process", "inverse_dynamics", "capacity", "optimize", "report", "study")
 """Stage names in execution order."""
 
 PIPELINE_ONLY_STAGES = ("study",)
@@ -46,6 +48,7 @@ STAGE_CONFIGS = {
     "sample_data": ("cyclecli.stages.sample_data", "SampleDataConfig"),
     "process": ("cyclecli.stages.process", "ProcessStageConfig"),
     "inverse_dynamics": ("cyclecli.stages.inverse_dynamics", "InverseDynamicsConfig"),
+    "capacity": ("cyclecli.stages.capacity", "CapacityConfig"),
     "optimize": ("cyclecli.stages.optimize", "OptimizeStageConfig"),
     "report": ("cyclecli.stages.report", "ReportConfig"),
 }
@@ -55,6 +58,7 @@ STAGE_COMMANDS = {
     "sample_data": "sample-data",
     "process": "process",
     "inverse_dynamics": "inverse-dynamics",
+    "capacity": "capacity",
     "optimize": "optimize",
     "report": "report",
 }
@@ -145,6 +149,22 @@ class OptimizeStage:
     criteria: tuple[str, ...]
     targets: str = ""
     seeds: tuple[int, ...] = ()
+    options: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class CapacityStage:
+    """``[capacity]``: the moment-capacity check of the model at the targets (``cyclecli capacity``).
+
+    Attributes
+    ----------
+    targets : str
+        Targets folder, relative to the pipeline file. Empty: the ``inverse_dynamics`` stage's output.
+    options : dict
+        Options of ``cyclecli capacity``.
+    """
+
+    targets: str = ""
     options: dict = dataclasses.field(default_factory=dict)
 
 
@@ -251,6 +271,7 @@ STAGE_TYPES = {
     "sample_data": SampleDataStage,
     "process": ProcessStage,
     "inverse_dynamics": InverseDynamicsStage,
+    "capacity": CapacityStage,
     "optimize": OptimizeStage,
     "report": ReportStage,
     "study": StudyStage,
@@ -260,6 +281,7 @@ RESERVED_OPTIONS = {
     "sample_data": {"out"},
     "process": {"out", "trials"},
     "inverse_dynamics": {"out", "emg_timing", "processed"},
+    "capacity": {"out", "targets", "force"},
     "optimize": {"out", "targets", "criterion", "resume", "force"},
     "report": {"out", "targets", "result_dirs", "results"},
     "study": set(),

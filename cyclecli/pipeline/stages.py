@@ -11,6 +11,7 @@ Output layout (inside the pipeline's ``output_dir``)::
     sample_data/            cyclecli sample-data --out ...
     processed/              cyclecli process TRIAL.toml... --out ...
     inverse_dynamics/       cyclecli inverse-dynamics processed/ [--emg-timing FILE] --out ...   (targets)
+    capacity/               cyclecli capacity inverse_dynamics/ --out ...                        (optional)
     optimize/<criterion>/   cyclecli optimize --targets ... --criterion C --out ...
     report/                 cyclecli report RESULT_DIR... --targets ... --out ...
     pipeline_state.json     hashes of every stage (see cyclecli.pipeline.runner)
@@ -37,6 +38,7 @@ STAGE_FOLDERS = {
     "sample_data": "sample_data",
     "process": "processed",
     "inverse_dynamics": "inverse_dynamics",
+    "capacity": "capacity",
     "optimize": "optimize",
     "report": "report",
 }
@@ -170,6 +172,23 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
     targets_dir = None
     if "inverse_dynamics" in st:
         targets_dir = folder["inverse_dynamics"]
+
+    if "capacity" in st:
+        cfg = st["capacity"]
+        if cfg.targets:
+            tdir = existing(cfg.targets, "capacity.targets")
+            produced = {}
+        elif targets_dir is not None:
+            tdir = targets_dir
+            produced = {tdir: "inverse_dynamics"}
+        else:
+            raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
+                                 key="capacity.targets")
+        # the runner owns the stage's (partial) folder: an interrupted run's files are replaced
+        config = stage_config("capacity", cfg.options, source=src, base_dir=pipeline.base_dir, force=True)
+        stages.append(Stage(key="capacity", inputs=(tdir, *_option_inputs(pipeline, "capacity")),
+                            parameters={"options": cfg.options}, output_dir=folder["capacity"],
+                            execute=functools.partial(_run_capacity, config, tdir), produced_by=produced))
 
     result_dirs = []
     runs: list[OptimizeRun] = []
@@ -416,6 +435,12 @@ def _run_inverse_dynamics(config, processed, out_dir, resume):
     from cyclecli.stages.inverse_dynamics import run_inverse_dynamics
 
     return run_inverse_dynamics([processed], out_dir=out_dir, config=config)
+
+
+def _run_capacity(config, targets_dir, out_dir, resume):
+    from cyclecli.stages.capacity import run_capacity
+
+    return run_capacity(targets_dir, out_dir=out_dir, config=config)
 
 
 def _run_optimize(config, targets_dir, overrides, config_file, d, resume):

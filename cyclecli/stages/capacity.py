@@ -342,17 +342,21 @@ def _write(out, joints, muscles, pedal, table, meta, cap, deg, mean, sd, pedal_m
     return [*paths, *fig_paths]
 
 
-def show(result: CapacityResult, /, *, say) -> None:
-    """Summarise a result on the console with ``say(message)``: the largest shortfall per joint and demand."""
+def summary_lines(result: CapacityResult, /) -> list[str]:
+    """Lines summarising a result (``cyclecli capacity`` shows them): the fit, cadence and each shortfall range of
+    the route of :data:`WARNING_ROUTE`.
+    """
     from cyclecli.model.capacity import JOINTS
 
+    lines = []
+    say = lines.append
     say(f"moment capacity at {result.cadence_rpm:.0f} rpm, bike fit hip ({result.bike_fit.hip_x_m:.3f}, "
         f"{result.bike_fit.hip_y_m:.3f}) m, crank {result.bike_fit.crank_length_m:.3f} m")
     t = result.shortfalls
     t = t[t["route"] == WARNING_ROUTE]
     if t.empty:
         say("the targets and the unweighting moments lie within the capacity everywhere")
-        return
+        return lines
     for joint in JOINTS:
         for demand in DEMANDS:
             rows = t[(t["joint"] == joint) & (t["demand"] == demand)]
@@ -363,3 +367,4 @@ def show(result: CapacityResult, /, *, say) -> None:
         say(f"pedal Fy: the subjects' mean is above the largest upward force at {_range_text(r.start_deg, r.end_deg)} "
             f"deg: by up to {r.worst_Nm:.0f} N at {r.worst_at_deg:.1f} deg (asked {r.demand_Nm:.0f} N, can "
             f"{r.capacity_Nm:.0f} N)")
+    return lines
