@@ -32,7 +32,8 @@ from cyclecli.errors import UserInputError
 from cyclecli.resources import example_excitations, sample_data_dir
 
 __all__ = ["sample_data_dir", "example_excitations", "ProcessOutput", "InverseDynamicsOutput", "SimulateOutput",
-           "OptimizeOutput", "ReportResult", "process", "inverse_dynamics", "simulate", "optimize", "report"]
+           "OptimizeOutput", "ReportResult", "CapacityOutput", "process", "inverse_dynamics", "simulate", "capacity",
+           "optimize", "report"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -149,6 +150,33 @@ class OptimizeOutput:
     tracking: pd.DataFrame
     rms_errors: pd.DataFrame
     result: Any
+    out_dir: Path
+    paths: tuple
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CapacityOutput:
+    """What :func:`capacity` computed and wrote.
+
+    Attributes
+    ----------
+    joints : pandas.DataFrame
+        Per joint and crank angle: capacities (isometric, at the cycle's velocity), passive, unweighting and
+        pedal-force moments, the subjects' mean and SD (N m, positive in extension).
+    muscles : pandas.DataFrame
+        Per muscle and crank angle: lengths, velocities, moment arms, fibre lengths and forces.
+    pedal : pandas.DataFrame
+        Per crank angle: the largest upward pedal force of any activation pattern, the subjects' Fy.
+    shortfalls : pandas.DataFrame
+        Where a demand lies beyond the capacity, with the limiting muscles.
+    out_dir : Path
+    paths : tuple of Path
+    """
+
+    joints: pd.DataFrame
+    muscles: pd.DataFrame
+    pedal: pd.DataFrame
+    shortfalls: pd.DataFrame
     out_dir: Path
     paths: tuple
 
@@ -328,6 +356,41 @@ def _targets_dir(targets, /) -> Path:
     if isinstance(targets, InverseDynamicsOutput):
         return targets.out_dir
     return Path(targets)
+
+
+def capacity(targets, /, *, out_dir, model=None, cadence_rpm: float | None = None, bike_fit: str = "targets",
+             force: bool = False) -> CapacityOutput:
+    """The model's moment capacity at the targets' mean kinematics (``cyclecli capacity``, docs/muscle-model.md
+    section 4).
+
+    Parameters
+    ----------
+    targets : InverseDynamicsOutput or path-like
+    out_dir : path-like
+    model : path-like, optional
+        Model TOML file (default: the shipped model).
+    cadence_rpm : float, optional
+        Default: the optimiser's target cadence (90 rpm).
+    bike_fit : {"targets", "model"}
+    force : bool
+        Replace the files of an earlier run in ``out_dir``.
+
+    Returns
+    -------
+    CapacityOutput
+    """
+    from cyclecli.model.bikefit import BikeFitSource
+    from cyclecli.stages.capacity import CapacityConfig, run_capacity
+
+    try:
+        source = BikeFitSource(bike_fit)
+    except ValueError:
+        raise UserInputError(f"expected 'targets' or 'model', found {bike_fit!r}", key="bike_fit") from None
+    config = CapacityConfig(model=None if model is None else str(model), cadence_rpm=cadence_rpm, bike_fit=source,
+                            force=force)
+    r = run_capacity(_targets_dir(targets), out_dir=out_dir, config=config)
+    return CapacityOutput(joints=r.joints, muscles=r.muscles, pedal=r.pedal, shortfalls=r.shortfalls,
+                          out_dir=r.out_dir, paths=r.paths)
 
 
 def optimize(targets, /, *, out_dir, criterion: str = "J7", maxevl: int | None = None, seed: int = 0,

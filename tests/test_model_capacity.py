@@ -14,10 +14,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 
 from cyclecli.conventions import MUSCLE_NAMES
+from cyclecli.errors import UserInputError
 from cyclecli.model.capacity import (
     JOINTS,
     Route,
@@ -344,3 +346,21 @@ def test_the_pipeline_runs_the_capacity_stage_and_skips_it_when_up_to_date(tmp_p
     p.write_text(p.read_text() + "force = true\n")  # set by the pipeline itself
     bad = CliRunner().invoke(cli, ["run", str(p)])
     assert bad.exit_code == 2 and "capacity.force" in bad.output and len(bad.output.strip().splitlines()) == 1
+
+
+def test_the_python_api_returns_the_written_tables(tmp_path):
+    from fixtures_results import write_targets
+
+    from cyclecli import api
+    from cyclecli.io.tables import read_table
+
+    out = api.capacity(write_targets(tmp_path / "targets"), out_dir=tmp_path / "cap", bike_fit="model")
+    joints, _ = read_table(out.out_dir / "capacity.parquet", kind="capacity_joints")
+    muscles, _ = read_table(out.out_dir / "capacity_muscles.parquet", kind="capacity_muscles")
+    pd.testing.assert_frame_equal(out.joints, joints, check_dtype=False)
+    pd.testing.assert_frame_equal(out.muscles, muscles, check_dtype=False)
+    pedal = pd.read_csv(out.out_dir / "capacity_pedal.csv")
+    np.testing.assert_allclose(out.pedal.to_numpy(float), pedal.to_numpy(float), rtol=1e-5, atol=1e-9)
+    assert len(out.shortfalls) == len(pd.read_csv(out.out_dir / "capacity_shortfalls.csv"))
+    with pytest.raises(UserInputError, match="bike_fit"):
+        api.capacity(tmp_path / "targets", out_dir=tmp_path / "cap2", bike_fit="saddle")

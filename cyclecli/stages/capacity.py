@@ -78,6 +78,8 @@ class CapacityResult:
         The model's joint moments for the subjects' mean pedal force.
     shortfalls : pandas.DataFrame
         One row per shortfall (route, demand, joint, side, range, worst excess, limiting muscles).
+    joints, muscles, pedal : pandas.DataFrame
+        The tables written as ``capacity.parquet``, ``capacity_muscles.parquet`` and ``capacity_pedal.csv``.
     bike_fit : cyclecli.model.bikefit.BikeFit
     cadence_rpm : float
     paths : tuple of Path
@@ -90,6 +92,9 @@ class CapacityResult:
     target_sd_Nm: np.ndarray
     pedal_force_moment_Nm: np.ndarray
     shortfalls: pd.DataFrame
+    joints: pd.DataFrame
+    muscles: pd.DataFrame
+    pedal: pd.DataFrame
     bike_fit: object
     cadence_rpm: float
     paths: tuple
@@ -179,7 +184,8 @@ def run_capacity(inputs, /, *, out_dir, config: CapacityConfig | None = None) ->
             "cadence_rpm": cadence_rpm, "targets": str(targets.path), "routes": [r.value for r in Route]}
     paths = _write(out, joints, muscles, pedal, table, meta, cap, deg, mean, sd, pedal_moment, fit, cadence_rpm)
     return CapacityResult(capacity=cap, crank_angle_deg=deg, target_mean_Nm=mean, target_sd_Nm=sd,
-                          pedal_force_moment_Nm=pedal_moment, shortfalls=table, bike_fit=fit, cadence_rpm=cadence_rpm,
+                          pedal_force_moment_Nm=pedal_moment, shortfalls=table, joints=joints,
+                          muscles=muscles, pedal=pedal, bike_fit=fit, cadence_rpm=cadence_rpm,
                           paths=tuple(paths), out_dir=out)
 
 
