@@ -17,7 +17,8 @@ from cyclecli.model.bikefit import BikeFitSource
 @click.option("--model", "model", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Model TOML file [default: the shipped model]; its muscle parameter set and data file are used.")
 @click.option("--cadence-rpm", default=None, type=float,
-              help="Cadence of the check [default: the optimiser's target cadence, 90 rpm].")
+              help="Cadence of the check [default: the cadence the targets record, as optimize rides it; 90 rpm for "
+                   "the sample data].")
 @click.option("--bike-fit", default=BikeFitSource.TARGETS.value, show_default=True,
               type=click.Choice([s.value for s in BikeFitSource]),
               help="Hip position and crank length: the targets' (what optimize rides) or the model file's.")

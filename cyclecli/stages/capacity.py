@@ -1,8 +1,9 @@
 """The ``capacity`` stage: targets -> the model's moment capacity at the targets' mean kinematics.
 
 At the targets' crank-angle grid and mean pedal angle, at the bike fit the optimiser would ride (the targets'
-``bike_fit`` by default, :mod:`cyclecli.model.bikefit`) and at the target cadence (the optimiser's default,
-:class:`cyclecli.optimize.problem.ProblemSettings`), the core (:mod:`cyclecli.model.capacity`) computes per joint
+``bike_fit`` by default, :mod:`cyclecli.model.bikefit`) and at the cadence the optimiser would keep (the one the
+targets record, else the model file's: :func:`cyclecli.model.conditions.resolve_conditions`), the core
+(:mod:`cyclecli.model.capacity`) computes per joint
 and crank angle the largest extensor and flexor moment the right leg's muscles can produce (isometric and at the
 cycle's musculotendon velocity), the passive moment of the muscles, the moment that unweights the pedal and the
 model's moment for the subjects' mean pedal force. Beside them the subjects' mean +- SD joint moments.
@@ -46,7 +47,8 @@ class CapacityConfig:
     model : str, optional
         Model TOML file; default the shipped model (its muscle parameter set and data file are used).
     cadence_rpm : float, optional
-        Crank cadence of the check; default the optimiser's target cadence (90 rpm, NH98).
+        Crank cadence of the check; default the cadence the targets record (as ``optimize`` rides it; 90 rpm
+        for the sample data), else the model file's.
     bike_fit : BikeFitSource
         ``targets`` (default, what ``cyclecli optimize`` rides) or ``model`` (the model file's ``[bicycle]``).
     force : bool
@@ -121,10 +123,10 @@ def run_capacity(inputs, /, *, out_dir, config: CapacityConfig | None = None) ->
     from cyclecli.io.targets import read_targets
     from cyclecli.model.bikefit import resolve_bike_fit
     from cyclecli.model.capacity import JOINTS, Route, cycle_kinematics, moment_capacity
+    from cyclecli.model.conditions import resolve_conditions
     from cyclecli.model.model import DEFAULT_MODEL_FILE, load_model
     from cyclecli.model.simulate import compile_model
     from cyclecli.model.tabulation import Geometry
-    from cyclecli.optimize.problem import ProblemSettings
 
     config = CapacityConfig() if config is None else config
     if not Path(inputs).exists():
@@ -143,7 +145,8 @@ def run_capacity(inputs, /, *, out_dir, config: CapacityConfig | None = None) ->
     except UserInputError as exc:
         raise UserInputError(f"the model cannot ride the bike fit {fit.to_dict()}: {exc.detail}",
                              path=targets.path, key="bike_fit") from None
-    cadence_rpm = float(ProblemSettings().target_cadence_rpm if config.cadence_rpm is None else config.cadence_rpm)
+    cadence_rpm = resolve_conditions(model, targets_conditions=targets.conditions, targets_path=targets.path,
+                                     cadence_rpm=config.cadence_rpm).cadence_rpm
     deg = np.asarray(targets.crank_angle_deg, dtype=float)
     n = deg.size
     if not np.allclose(deg, np.arange(n) * 360.0 / n, atol=1e-6):
