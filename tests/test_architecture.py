@@ -17,9 +17,10 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "cyclecli"
 
 BASE = {"cyclecli", "cyclecli.errors", "cyclecli.config", "cyclecli.conventions", "cyclecli.durable",
-        "cyclecli.signals", "cyclecli.resources", "cyclecli.io.atomic", "cyclecli.io.tables", "cyclecli.__main__"}
-"""Modules importable from every layer (errors, strict TOML, conventions, durable writes, signals, bundled
-resources, atomic writes, Parquet with metadata, the version)."""
+        "cyclecli.claim", "cyclecli.signals", "cyclecli.resources", "cyclecli.io.atomic", "cyclecli.io.tables",
+        "cyclecli.__main__"}
+"""Modules importable from every layer (errors, strict TOML, conventions, durable writes, output-folder claims,
+signals, bundled resources, atomic writes, Parquet with metadata, the version)."""
 
 ALLOWED = {
     "cli": {"pipeline", "stages", "report", "io", "sampledata", "optimize", "processing", "inverse", "model"},

@@ -141,19 +141,26 @@ def test_dry_run_executes_nothing_and_predicts(tmp_path):
     assert toy.calls == {"a": 1, "b": 1}
 
 
-def test_lock_refuses_a_concurrent_run_and_takes_over_a_stale_one(tmp_path):
-    import os
-    import subprocess
-    import sys
+def test_a_claimed_output_or_stage_folder_refuses_the_run_and_a_killed_holder_leaves_none(tmp_path):
+    import signal
+
+    from fixtures_claim import held_by_another_process, snapshot
+
+    from cyclecli.claim import FolderBusy, lock_path
 
     toy = Toy(tmp_path)
-    lock = tmp_path / "out" / ".pipeline.lock"
-    lock.parent.mkdir(parents=True)
-    lock.write_text(str(os.getpid()))                       # a live process holds it
-    with pytest.raises(UserInputError, match="another cyclecli run"):
-        toy.run()
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True, check=True).stdout.strip()
-    lock.write_text(dead)                                   # its owner is gone
-    assert toy.run() == {"a": "ran", "b": "ran"}
-    assert not lock.exists()
+    with held_by_another_process(tmp_path / "out") as holder:    # another pipeline into this output folder
+        with pytest.raises(FolderBusy, match=f"pid {holder.pid}"):
+            toy.run()
+        holder.send_signal(signal.SIGKILL)                         # killed: the kernel drops its claim
+        holder.wait()
+        assert lock_path(tmp_path / "out").exists()
+        assert toy.run() == {"a": "ran", "b": "ran"}
+    assert not lock_path(tmp_path / "out").exists() and not lock_path(tmp_path / "out" / "b").exists()
+    toy.offset = 1
+    with held_by_another_process(tmp_path / "out" / "b") as holder:   # e.g. a command writing into stage b
+        before = snapshot(tmp_path / "out" / "b")
+        with pytest.raises(FolderBusy, match=f"pid {holder.pid}"):
+            toy.run()
+        assert snapshot(tmp_path / "out" / "b") == before and toy.calls == {"a": 2, "b": 1}
+    assert toy.run() == {"a": "skipped", "b": "ran"}

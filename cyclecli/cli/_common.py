@@ -78,12 +78,22 @@ def configure_logging(*, verbose: int | None = None, quiet: bool | None = None, 
             from cyclecli.errors import UserInputError
 
             raise UserInputError("is a folder; --log-file needs a file", path=path, key="--log-file")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fh = logging.FileHandler(path, mode="a", encoding="utf-8")
+        fh = _LogFile(path, mode="a", encoding="utf-8", delay=True)
         fh.setFormatter(logging.Formatter(_LOG_FORMAT))
         fh.setLevel(logging.DEBUG if v >= 2 else logging.INFO)
         root.addHandler(fh)
         mirror.addHandler(fh)
+
+
+class _LogFile(logging.FileHandler):
+    """The ``--log-file`` handler: the file (and its folder) is made at the first record, not when the command
+    starts, so a command refused before it logs anything (its output folder held by another run,
+    :mod:`cyclecli.claim`) leaves a shared log file untouched.
+    """
+
+    def _open(self):
+        Path(self.baseFilename).parent.mkdir(parents=True, exist_ok=True)
+        return super()._open()
 
 
 # The options of a subcommand only add to the group's settings (reset at every invocation of the group), so

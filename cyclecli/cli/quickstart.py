@@ -67,9 +67,12 @@ def command(out_dir, maxevl, no_run):
     The six synthetic riders are processed, the tracking targets computed, J6 and J7 optimised with a small
     budget and Table 2 and Figures 3-5 written to DIR/out/quickstart/report/.
     """
+    from cyclecli.claim import claim_folder
     from cyclecli.cli.run import command as run_command
 
     out_dir = Path(out_dir)
+    # one quickstart per folder for the whole command (the pipeline then claims out/quickstart inside it as well)
+    click.get_current_context().with_resource(claim_folder(out_dir, purpose="quickstart folder"))
     pipeline = out_dir / PIPELINE
     if pipeline.is_file():
         say(f"{out_dir} holds an earlier quickstart: re-using its files")

@@ -69,6 +69,10 @@ def command(pipeline_file, force, only, dry_run, scheduler, local_workers):
     from cyclecli.pipeline.stages import run_pipeline
 
     pipeline = load_pipeline(pipeline_file)
+    if not dry_run:  # claimed before anything is said or logged: a refused run adds nothing to a shared log file
+        from cyclecli.claim import claim_folder
+
+        click.get_current_context().with_resource(claim_folder(pipeline.output_dir, purpose="pipeline output folder"))
     say(f"pipeline {pipeline.info.name}: output in {pipeline.output_dir}",
         markup=f"[bold]pipeline[/bold] {pipeline.info.name}: output in {pipeline.output_dir}")
     t0 = time.perf_counter()

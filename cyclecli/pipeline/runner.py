@@ -19,6 +19,13 @@ Atomic stages
 A stage writes into ``<output>.partial/``; only when it succeeds is that folder swapped into place, so an
 interrupted or failed stage never leaves a half-written output folder behind. A stage that can resume (the
 optimiser's checkpoint) is handed the partial folder of an interrupted run with the same input hash.
+
+One writer per folder
+---------------------
+A run holds :func:`cyclecli.claim.claim_folder` on the pipeline's output folder (a second pipeline into it is
+refused at once) and, while a stage runs, on that stage's folder (serially or on a Dask worker), so a command
+writing into a stage folder meanwhile is refused, and a stage finding its folder claimed by another process
+fails with that message.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from cyclecli import __version__
+from cyclecli.claim import claim_folder
 from cyclecli.errors import UserInputError
 from cyclecli.io.atomic import file_sha256, write_text_atomic
 
@@ -205,58 +213,11 @@ def run_stages(stages: Sequence[Stage], /, *, state_path, force: bool = False, o
     state = load_state(state_path)
     if dry_run:
         return _run_selected(selected, state, state_path, force, on_event, dry_run)
-    with _lock(state_path.with_name(LOCK_FILE_NAME)):
+    with claim_folder(state_path.parent, purpose="pipeline output folder"):
         if scheduler is None:
             return _run_selected(selected, state, state_path, force, on_event, dry_run)
         with dask_client(scheduler, n_workers=local_workers) as client:
             return _run_selected_dask(selected, state, state_path, force, on_event, client)
-
-
-LOCK_FILE_NAME = ".pipeline.lock"
-"""Lock file (in the output folder) held while a pipeline runs; it names the owning process."""
-
-
-@contextlib.contextmanager
-def _lock(path: Path):
-    """Refuse to run two pipelines into the same output folder at once; a lock left by a dead process is taken
-    over.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for _ in range(2):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(path.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
-            if pid and _alive(pid):
-                raise UserInputError(f"another cyclecli run (process {pid}) is using this output folder; wait for "
-                                     "it or, if it is gone, delete the lock file", path=path) from None
-            logger.info("removing the stale lock %s (process %s is gone)", path, pid)
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()
-            continue
-        with os.fdopen(fd, "w") as fh:
-            fh.write(str(os.getpid()))
-        break
-    else:  # pragma: no cover - another process raced us twice
-        raise UserInputError("could not take the pipeline lock", path=path)
-    try:
-        yield
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            path.unlink()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _run_selected(selected, state, state_path, force, on_event, dry_run):
@@ -330,6 +291,13 @@ def partial_dir(output_dir, /) -> Path:
 
 def _execute_atomically(stage: Stage, h_in: str):
     out = Path(stage.output_dir)
+    # the stage folder is claimed from the look at its partial folder to the swap (here or on a Dask worker);
+    # the stage function claims the partial folder it writes as well
+    with claim_folder(out, purpose=f"pipeline stage {stage.key}"):
+        return _swap_in(stage, h_in, out)
+
+
+def _swap_in(stage: Stage, h_in: str, out: Path):
     partial = partial_dir(out)
     marker = partial / PARTIAL_MARKER
     resume = False

@@ -12,6 +12,7 @@ import json
 import logging
 from pathlib import Path
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.model.model import Integrator
 
@@ -76,6 +77,7 @@ def _groups():
     return EXCITATION_GROUPS
 
 
+@claims_out_dir
 def run_export_opensim(inputs=None, /, *, out_dir, config: ExportOpenSimConfig | None = None) -> ExportOpenSimResult:
     """Write the model and, for a result folder ``inputs`` of ``simulate`` or ``optimize``, its motion.
 

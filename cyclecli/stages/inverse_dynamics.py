@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from cyclecli import __version__
+from cyclecli.claim import claims_out_dir
 from cyclecli.conventions import QUANTITY_UNITS, TRACKED_QUANTITIES
 from cyclecli.errors import UserInputError
 from cyclecli.io.atomic import file_sha256
@@ -158,6 +159,7 @@ def parse_sd_floor(items, /) -> dict[str, float]:
     return out
 
 
+@claims_out_dir
 def run_inverse_dynamics(inputs, /, *, out_dir, config: InverseDynamicsConfig | None = None,
                          gravity_m_s2: float | None = None, on_trial=None) -> InverseDynamicsResult:
     """The ``inverse-dynamics`` stage: processed trials -> per-cycle results, subject means, targets.

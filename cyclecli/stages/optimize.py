@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.config import from_mapping, load_toml, to_mapping
 from cyclecli.conventions import EXCITATION_GROUPS
 from cyclecli.errors import UserInputError
@@ -248,6 +249,7 @@ class OptimizeStageResult:
     out_dir: Path
 
 
+@claims_out_dir
 def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=None, simulator=None,
                  simulate_best=None) -> OptimizeStageResult:
     """Read the inputs, run :func:`cyclecli.optimize.run.optimize`, write the output folder.

@@ -10,6 +10,7 @@ import dataclasses
 import logging
 from pathlib import Path
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.processing.filters import FilterConvention
 from cyclecli.processing.process import ProcessConfig
@@ -111,6 +112,7 @@ def _no_progress(total: int, /):
     return contextlib.nullcontext(lambda n=1: None)
 
 
+@claims_out_dir
 def run_process(inputs, /, *, out_dir=None, config: ProcessStageConfig | None = None,
                 processing: ProcessConfig | None = None, progress=None) -> ProcessResult:
     """Read, process and write raw trials.

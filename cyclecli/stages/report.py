@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.report.build import FigureFormat, ReportOutput
 
@@ -37,6 +38,7 @@ class ReportConfig:
                                  f"{', '.join(f.value for f in FigureFormat)}", key="formats")
 
 
+@claims_out_dir
 def run_report(inputs, /, *, out_dir, config: ReportConfig) -> ReportOutput:
     """Write the report of the result folders ``inputs`` into ``out_dir``.
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.sampledata.writer import DEFAULT_SEED
 
@@ -53,6 +54,7 @@ class SampleDataResult:
     out_dir: Path
 
 
+@claims_out_dir
 def run_sample_data(inputs=None, /, *, out_dir, config: SampleDataConfig | None = None,
                     progress=None) -> SampleDataResult:
     """Generate synthetic raw trials (CSV and C3D), ground truth and EMG timing into ``out_dir``.

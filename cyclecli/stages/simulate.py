@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.model.model import Integrator
 
@@ -60,6 +61,7 @@ class SimulateResult:
     out_dir: Path | None
 
 
+@claims_out_dir
 def run_simulate(inputs, /, *, out_dir=None, config: SimulateConfig | None = None, model=None) -> SimulateResult:
     """Simulate the model driven by the excitations ``inputs`` and write the outputs.
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.errors import UserInputError
 from cyclecli.io.atomic import write_text_atomic
 
@@ -90,6 +91,7 @@ class InitialStateConfig:
     states: tuple = ()
 
 
+@claims_out_dir
 def run_initial_state(result_dir, /, *, out_dir, config: InitialStateConfig) -> Path:
     """Simulate a result's excitations from several initial states; write the 4th-revolution differences.
 
@@ -226,6 +228,7 @@ def _cell(mean: float, sd: float) -> str:
     return f"{mean:.1f}" if not math.isfinite(sd) else f"{mean:.1f} ± {sd:.1f}"
 
 
+@claims_out_dir
 def run_study_report(targets_dir, /, *, out_dir, config: StudyPlan) -> Path:
     """Write the study's tables, figures and ``report.md`` (see the module docstring).
 
