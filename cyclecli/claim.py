@@ -165,13 +165,13 @@ def claim_folder(folder, /, *, purpose: str | None = None):
         yield held.holder  # a nested claim: the outermost one releases it
         return
     held = _acquire(Path(folder), path, purpose, me)
-    with _registry_lock:
-        _registry[str(held.path)] = held
+    with _registry_lock:  # by the sibling path, also when the lock file is the one inside the folder
+        _registry[str(path)] = held
     try:
         yield held.holder
     finally:
         with _registry_lock:
-            _registry.pop(str(held.path), None)
+            _registry.pop(str(path), None)
         _release(held)
 
 
@@ -189,6 +189,8 @@ def _open_lock_file(folder: Path, path: Path, made: list) -> tuple[int, Path]:
         pass
     try:
         return os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666), path
+    except FileNotFoundError:
+        raise
     except OSError as exc:
         inside = folder.resolve() / INSIDE_LOCK_NAME
         if exc.errno not in (errno.EACCES, errno.EPERM, errno.EROFS) or not inside.parent.is_dir():
@@ -208,7 +210,10 @@ def _read_holder(fd: int) -> dict:
 def _acquire(folder: Path, path: Path, purpose, thread: int) -> _Held:
     made: list = []
     for _ in range(1000):  # only a claimer racing many releases in a row goes round more than twice
-        fd, where = _open_lock_file(folder, path, made)
+        try:
+            fd, where = _open_lock_file(folder, path, made)
+        except FileNotFoundError:  # a parent folder made for another claim was removed in between: again
+            continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

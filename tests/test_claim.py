@@ -97,3 +97,44 @@ def test_folder_busy_crosses_processes_with_its_details():
     exc = FolderBusy("/x/y", {"pid": 12, "host": "h", "command": "cyclecli optimize", "since_utc": "T"})
     back = pickle.loads(pickle.dumps(exc))
     assert isinstance(back, FolderBusy) and str(back) == str(exc) and back.holder["pid"] == 12
+
+
+def test_a_folder_in_a_read_only_parent_is_claimed_by_a_lock_file_inside_it(tmp_path, monkeypatch):
+    """``--out .`` in a parent the user cannot write: the lock file is ``<folder>/.cyclecli-lock`` (the tests
+    run as any user, so the parent's refusal is simulated)."""
+    import errno
+
+    import cyclecli.claim as claim
+
+    out = tmp_path / "out"
+    out.mkdir()
+    real_open = os.open
+
+    def refusing_open(path, flags, *args):
+        if str(path) in (str(lock_path(out)), str(lock_path(tmp_path / "missing"))):
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(claim.os, "open", refusing_open)
+    refused = []
+
+    def other():
+        try:
+            with claim_folder(out):
+                pass
+        except FolderBusy as exc:
+            refused.append(exc)
+
+    with claim_folder(out) as me:
+        assert json.loads((out / ".cyclecli-lock").read_text())["pid"] == me["pid"]
+        assert not lock_path(out).exists()
+        with claim_folder(out):                 # re-entrant here too
+            pass
+        t = threading.Thread(target=other)
+        t.start()
+        t.join()
+        assert len(refused) == 1
+    assert not (out / ".cyclecli-lock").exists() and out.is_dir()
+    with pytest.raises(UserInputError, match="cannot create the lock file"):   # and no folder to fall back on
+        with claim_folder(tmp_path / "missing"):
+            pass
