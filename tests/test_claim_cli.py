@@ -283,3 +283,32 @@ def test_a_dask_worker_claims_the_stage_folder_it_writes(tmp_path):
             assert [o.status for o in outcomes] == ["ran", "ran"]
     finally:
         cluster.close()
+
+
+@pytest.mark.parametrize("command", ["sample-data", "process", "inverse-dynamics", "simulate", "report",
+                                     "export-opensim", "quickstart", "run"])
+def test_every_command_refuses_a_folder_another_process_holds(tmp_path, targets, command):
+    """The test process holds the output folder: the command exits 2 with one line naming it and this process,
+    and the folder, its parent and the shared log file are as they were."""
+    tdir = targets[0]
+    out = tmp_path / "out"
+    pipe = tmp_path / "claim.toml"
+    pipe.write_text(PIPELINE.format(out=out, sample=PROJECT_ROOT / "sample_data"))
+    args = {"sample-data": ["--n-subjects", "1", "--duration-s", "2"],
+            "process": [PROJECT_ROOT / "sample_data"],
+            "inverse-dynamics": [tdir.parent / "processed"],
+            "simulate": ["--excitations", PROJECT_ROOT / "cyclecli" / "model" / "data" / "example_excitations.toml"],
+            "report": [tdir, "--targets", tdir],
+            "export-opensim": [],
+            "quickstart": ["--no-run"],
+            "run": [pipe]}[command]
+    argv = [command, *args] if command == "run" else [command, *args, "--out", out]
+    log = tmp_path / "shared.log"
+    log.write_text("earlier lines\n")
+    with claim_folder(out):
+        before = snapshot(tmp_path)
+        r = cyclecli("--log-file", log, *argv, env=_env())
+        assert snapshot(tmp_path) == before
+    assert r.returncode == 2, r.stderr
+    line = one_error_line(r.stderr)
+    assert line.startswith(f"error: {out}: is being written by another cyclecli run, pid {os.getpid()} "), line
