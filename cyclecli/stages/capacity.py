@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cyclecli.claim import claims_out_dir
 from cyclecli.conventions import MUSCLE_NAMES
 from cyclecli.errors import UserInputError
 from cyclecli.model.bikefit import BikeFitSource
@@ -103,6 +104,7 @@ class CapacityResult:
     out_dir: Path
 
 
+@claims_out_dir
 def run_capacity(inputs, /, *, out_dir, config: CapacityConfig | None = None) -> CapacityResult:
     """Compute the moment capacity at the mean kinematics of the targets ``inputs`` and write the files.
 
