@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 from fixtures_results import write_result
 from test_pipeline_schema import report_pipeline
@@ -44,7 +45,9 @@ def test_run_skip_force_and_rerun_on_change(tmp_path):
     t2 = pd.read_csv(report / "table2.csv").set_index("quantity")
     tr = pd.read_parquet(tmp_path / "results" / "J7" / "tracking.parquet")
     fy = tr[tr["quantity"] == "pedal_force_y"]
-    assert t2.loc["pedal_force_y", "J7"] == np.sqrt(np.mean((fy["simulated"] - fy["target_mean"]) ** 2))
+    # the RMS of eq. 4's tracking error; rel 1e-12: pandas' and numpy's reductions may sum in another order
+    assert t2.loc["pedal_force_y", "J7"] == pytest.approx(
+        np.sqrt(np.mean((fy["simulated"] - fy["target_mean"]) ** 2)), rel=1e-12)
 
 
 def test_changed_option_reruns(tmp_path):

@@ -22,7 +22,10 @@ from conftest import PROJECT_ROOT
 _RESOLVE = """
 import json, sys
 names = json.loads(sys.argv[1])
-obj0 = __import__(names[0].split(".")[0])
+try:
+    obj0 = __import__(names[0].split(".")[0])
+except ImportError:  # an optional dependency that is not installed (opensim): the code using it is guarded
+    names = []
 links = []
 for dotted in names:
     parts, obj = dotted.split("."), obj0

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid  # numpy.trapezoid needs numpy >= 2.0
 
 from cyclecli.model import musculotendon as M
 from cyclecli.model.musculotendon import experimental as X
@@ -474,7 +475,7 @@ def test_positive_negative_work():
     # triangles: [0,1]: +0.5*2*0.5=0.5, -0.5; [1,2]: -1.5; [2,3]: crossing at 2.25: -0.125, +0.5*3*0.75=1.125
     assert pos == pytest.approx(0.5 + 1.125)
     assert neg == pytest.approx(-0.5 - 1.5 - 0.125)
-    assert pos + neg == pytest.approx(np.trapezoid(p, t))
+    assert pos + neg == pytest.approx(trapezoid(p, t))
     # sine power over one period, two muscles: +-2/omega each
     tt = np.linspace(0.0, 1.0, 2001)
     pp = np.stack([np.sin(2 * np.pi * tt), -3 * np.sin(2 * np.pi * tt)], axis=1)

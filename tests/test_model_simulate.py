@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import reference_kinematics as R
-from scipy.integrate import solve_ivp
+from scipy.integrate import solve_ivp, trapezoid
 
 from cyclecli.model import dynamics as D
 from cyclecli.model import experimental as E
@@ -115,7 +115,7 @@ def test_power_balance_with_muscles_and_load(model, reference):
     # joint damping: recorded for the right leg; over a whole revolution the left leg does the same work
     p_damp = 2.0 * sum(h[f"tau_damp_{j}_R"] * h[f"{j}_d_R"] for j in ("hip", "knee", "ankle"))
     ts = t[sel]
-    w_mus, w_load, w_damp = (np.trapezoid(p[sel], ts) for p in (p_mus, p_load, p_damp))
+    w_mus, w_load, w_damp = (trapezoid(p[sel], ts) for p in (p_mus, p_load, p_damp))
     e0 = sum(D.energy(model, reference.state[sel][0, :3], reference.state[sel][0, 3:6]))
     e1 = sum(D.energy(model, reference.state[sel][-1, :3], reference.state[sel][-1, 3:6]))
     assert w_mus > 30.0 and w_damp < 0.0  # the muscles do real work (48 J with SIMM curves and eq. 2)

@@ -32,8 +32,9 @@ def test_every_figure_written_non_empty_with_expected_size(tmp_path):
         assert png in out.paths and pdf in out.paths
         assert png.stat().st_size > 10_000 and pdf.stat().st_size > 5_000
         assert pdf.read_bytes()[:5] == b"%PDF-"
-    assert png_size(folder / "figure3_tracking.png") == (round(style.DOUBLE_COLUMN_IN * style.DPI),
-                                                        round(8.2 * style.DPI))
+    # +-1 px: matplotlib < 3.10 truncates the figure's pixel size where later releases round it
+    size = png_size(folder / "figure3_tracking.png")
+    assert size == pytest.approx((round(style.DOUBLE_COLUMN_IN * style.DPI), round(8.2 * style.DPI)), abs=1)
     assert (folder / "report.md").read_text().count("![") == len(expected)
     assert out.muscle_criterion == "J7"
     assert not list(folder.glob(".*tmp"))

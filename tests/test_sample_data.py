@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from scipy.integrate import trapezoid  # numpy.trapezoid needs numpy >= 2.0
 
 from cyclecli.cli.main import cli
 from cyclecli.conventions import MARKERS, crank_torque, pedal_to_global
@@ -48,7 +49,7 @@ def _cycle_means(df, crank_length_m):
     idx = np.flatnonzero(keep)
     i0, i1 = idx[0], idx[-1]
     cadence = (th[i1] - th[i0]) / (t[i1] - t[i0]) * 60 / (2 * np.pi)
-    work = np.trapezoid(torque[i0:i1 + 1], th[i0:i1 + 1])        # crank work = integral of T d(theta)
+    work = trapezoid(torque[i0:i1 + 1], th[i0:i1 + 1])        # crank work = integral of T d(theta)
     return cadence, work / (t[i1] - t[i0])
 
 
