@@ -220,3 +220,32 @@ def test_cli_emg_weight_reading_option_reaches_the_problem(tmp_path, toy):
     assert ck["fingerprint"]["emg_weight_reading"] == "all_points"
     r = CliRunner().invoke(cli, ["optimize", *args, "--out", str(tmp_path / "c"), "--emg-weight-reading", "x"])
     assert r.exit_code == 2 and "time_steps" in r.output
+
+
+def test_cli_method_cmaes_writes_its_result_and_resumes(tmp_path, toy):
+    targets = write_twin_targets(tmp_path / "targets")
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text('[cmaes]\nsigma0 = 0.1\npopsize = 8\n')
+    out = tmp_path / "J6"
+    base = ["--targets", str(targets), "--criterion", "J6", "--seed", "2", "--workers", "1", "--config", str(cfg)]
+    r = run([*base, "--out", str(out), "--maxevl", "250", "--method", "cmaes"])
+    assert r.exit_code == 0, r.output
+    assert "cmaes generation 10: descent 1 popsize 8 evaluations=81/250 J_best=" in r.output
+    res = json.loads((out / "result.json").read_text())
+    assert res["method"] == "cmaes" and res["configuration"]["method"] == "cmaes"
+    assert res["configuration"]["cmaes"]["sigma0"] == 0.1 and res["configuration"]["cmaes"]["maxevl"] == 250
+    assert res["status"] == "maxevl" and res["n_eval"] == 249 and res["n_generations"] == 31
+    assert "cma" in res["versions"]
+    assert json.loads((out / "checkpoint.json").read_text())["cmaes_state"]["n_generations"] == 31
+    # the method comes from the configuration file too; --resume auto continues with a larger budget exactly
+    cfg.write_text('method = "cmaes"\n[cmaes]\nsigma0 = 0.1\npopsize = 8\n')
+    r2 = run([*base, "--out", str(out), "--maxevl", "500", "--resume", "auto"])
+    assert r2.exit_code == 0, r2.output
+    single = tmp_path / "single"
+    r3 = run([*base, "--out", str(single), "--maxevl", "500"])
+    assert r3.exit_code == 0, r3.output
+    a, b = json.loads((out / "result.json").read_text()), json.loads((single / "result.json").read_text())
+    assert a["J"] == b["J"] and a["n_eval"] == b["n_eval"] == 497 and a["resumed"] and not b["resumed"]
+    # an annealer's run may not continue this checkpoint
+    r4 = run([*base, "--out", str(out), "--maxevl", "900", "--resume", "--method", "anneal"])
+    assert r4.exit_code == 2 and "method = cmaes" in r4.output and "Traceback" not in r4.output

@@ -150,3 +150,12 @@ def test_stage_config_resolves_its_paths_against_the_pipeline_folder(tmp_path):
     assert (cfg.maxevl, cfg.criterion, cfg.seed) == (7, "J6", 0)
     with pytest.raises(UserInputError, match=r"\[optimize.workers\]"):
         stage_config("optimize", {"workers": 0}, source=tmp_path / "p.toml")
+
+
+def test_optimize_method_is_a_pipeline_key():
+    from cyclecli.optimize.run import Method
+
+    assert stage_config("optimize", {"method": "cmaes"}, criterion="J6").method is Method.CMAES
+    assert stage_config("optimize", {}, criterion="J6").method is None  # the configuration's (anneal)
+    with pytest.raises(UserInputError, match="optimize.method"):
+        stage_config("optimize", {"method": "simplex"}, criterion="J6")

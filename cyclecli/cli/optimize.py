@@ -9,6 +9,7 @@ import click
 
 from cyclecli.cli._common import MIRROR_LOGGER_NAME, console, final_path, say, say_wrote
 from cyclecli.optimize.criteria import EmgWeightReading
+from cyclecli.optimize.run import Method
 from cyclecli.stages.optimize import ResumeMode
 
 logger = logging.getLogger(__name__)
@@ -29,12 +30,12 @@ class _ProgressView:
     the acceptance ratio of that temperature, evaluations and the time estimate. Both go into --log-file.
     """
 
-    def __init__(self, maxevl: int):
+    def __init__(self, maxevl: int, *, label: str = "anneal"):
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
         self.live = console.is_terminal
         self.maxevl = maxevl
-        self.progress = Progress(TextColumn("[bold]anneal"), BarColumn(), MofNCompleteColumn(),
+        self.progress = Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(),
                                  TextColumn("{task.fields[info]}"), console=console, transient=False,
                                  disable=not self.live)
         self.task = self.progress.add_task("anneal", total=maxevl, info="")
@@ -78,14 +79,57 @@ class _ProgressView:
         self._last = p
 
 
+class _CmaesProgressView(_ProgressView):
+    """Progress of CMA-ES, fed after every generation: a rich line on a terminal; elsewhere one plain line every
+    :attr:`EVERY` generations (and at the end): generation, descent and population, evaluations, best J, sigma.
+    """
+
+    EVERY = 10
+
+    def __init__(self, maxevl: int):
+        super().__init__(maxevl, label="cmaes")
+
+    def __exit__(self, *exc):
+        if self._last is not None and self._reported != self._last.generation:
+            self._report(self._last)
+        return self.progress.__exit__(*exc)
+
+    @staticmethod
+    def generation_line(p) -> str:
+        """One line about generation ``p.generation``."""
+        return (f"cmaes generation {p.generation}: descent {p.descent + 1} popsize {p.popsize} "
+                f"evaluations={p.n_eval}/{p.maxevl} J_best={p.f_best:.6g} J_generation={p.f_generation:.6g} "
+                f"sigma={p.sigma:.3g} "
+                f"{p.evals_per_s:.1f} eval/s elapsed {_fmt_s(p.elapsed_s)} ETA <= {_fmt_s(p.remaining_s)}")
+
+    def _report(self, p, *, finished: bool = True) -> None:
+        line = self.generation_line(p)
+        self._reported = p.generation
+        if self.live:
+            logging.getLogger(MIRROR_LOGGER_NAME).info("%s", line)
+        else:
+            say(line)
+
+    def __call__(self, p):
+        info = (f"gen {p.generation} pop {p.popsize} best={p.f_best:.6g} sigma={p.sigma:.3g}  "
+                f"{p.evals_per_s:.1f} eval/s  elapsed {_fmt_s(p.elapsed_s)}  remaining <= {_fmt_s(p.remaining_s)}")
+        self.progress.update(self.task, completed=p.n_eval, info=info)
+        self._last = p
+        if p.generation % self.EVERY == 0:
+            self._report(p)
+
+
 def progress_view(config, /) -> _ProgressView:
-    """The annealer's progress display for an optimisation of ``config`` (an ``OptimizeStageConfig``): its
-    budget is ``maxevl`` or the ``[anneal] maxevl`` of its configuration file.
+    """The progress display of the method of an optimisation of ``config`` (an ``OptimizeStageConfig``): its
+    budget is ``maxevl`` or the ``maxevl`` of the method's table in its configuration file.
     """
     from cyclecli.stages.optimize import load_optimize_config
 
-    return _ProgressView(config.maxevl if config.maxevl is not None else
-                         load_optimize_config(config.config).anneal.maxevl)
+    file_config = load_optimize_config(config.config)
+    method = Method(config.method or file_config.method)
+    settings = file_config.cmaes if method is Method.CMAES else file_config.anneal
+    view = _CmaesProgressView if method is Method.CMAES else _ProgressView
+    return view(config.maxevl if config.maxevl is not None else settings.maxevl)
 
 
 @click.command("optimize")
@@ -115,13 +159,18 @@ def progress_view(config, /) -> _ProgressView:
               help="What n is in the J7 EMG weight W = n/(2 nmus) of NH98: time_steps (n = grid points of one "
                    "quantity, W = 6.25) or all_points (n = quantities x grid points, W = 43.75 for J7) "
                    "[default: [problem] emg_weight_reading of the configuration, time_steps].")
+@click.option("--method", type=click.Choice([m.value for m in Method]), default=None,
+              help="anneal: Goffe et al. (1994) simulated annealing, the paper's method; cmaes: CMA-ES (pycma) "
+                   "with IPOP restarts, one batch of candidates per generation (docs/optimize.md) [default: "
+                   "method of the configuration, anneal].")
 @click.option("--config", "config", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="Configuration TOML: schedule [anneal], bounds and penalties [problem], revolutions, model, "
                    "initial excitations (see docs/optimize.md).")
-def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_weight_reading, config):
+def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_weight_reading, method, config):
     """Anneal the 27 excitation parameters (onset, offset, magnitude of 9 groups) to track the targets.
 
-    Goffe et al. (1994) simulated annealing; a checkpoint is written (durably) after every temperature,
+    Goffe et al. (1994) simulated annealing (or CMA-ES with --method cmaes); a checkpoint is written (durably)
+    after every temperature (CMA-ES: about every 100 evaluations),
     Ctrl-C (SIGINT) or SIGTERM stops within seconds at any point (exit code 130 / 143) and --resume continues to
     exactly the result of an uninterrupted run with the same seed, counters included, even after a kill -9.
     """
@@ -130,7 +179,8 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
 
     stage_config = OptimizeStageConfig(
         criterion=criterion, config=config, seed=seed, workers=workers, maxevl=maxevl, resume=ResumeMode(resume),
-        force=force, emg_weight_reading=None if emg_weight_reading is None else EmgWeightReading(emg_weight_reading))
+        force=force, emg_weight_reading=None if emg_weight_reading is None else EmgWeightReading(emg_weight_reading),
+        method=None if method is None else Method(method))
     try:
         with progress_view(stage_config) as view:
             done = run_optimize(targets, out_dir=out, config=stage_config, progress=view)
@@ -139,8 +189,8 @@ def command(targets, criterion, out, maxevl, seed, workers, resume, force, emg_w
             say("interrupted before the starting point was evaluated: no checkpoint of this run was written, "
                 "nothing to resume")
         else:
-            say(f"interrupted; checkpoint {final_path(exc.checkpoint_path)} holds {exc.n_temperatures} finished "
-                f"temperatures ({exc.n_eval} evaluations); continue with --resume")
+            say(f"interrupted; checkpoint {final_path(exc.checkpoint_path)} holds {exc.done} ({exc.n_eval} "
+                "evaluations); continue with --resume")
         click.get_current_context().exit(exc.exit_code)  # 130 (SIGINT) or 143 (SIGTERM)
     show(done)
 

@@ -6,13 +6,14 @@ Output folder (docs/design.md section 5)::
     tracking.parquet     kind tracking_result: quantity, crank_angle_deg, simulated, target_mean, target_sd
     rms_errors.csv       quantity,rms,unit,rms_pct_of_range,rms_sd_units; rows as Table 2 of NH98, then the
                          total of the normalised forms (no physical total across units)
-    result.json          criterion, J, status, n_eval, penalty counters (n_failed, n_out_of_band, n_not_steady),
+    result.json          criterion, J, status, method (anneal | cmaes), n_eval, n_generations, penalty counters
+                         (n_failed, n_out_of_band, n_not_steady),
                          wall time, seed, configuration, versions, bike_fit (hip
                          position, crank length, their sources and the loop check), energetics of the 4th
                          revolution (cyclecli.model.energetics) (written last)
     simulation.parquet   kind simulation_result: the last revolution, muscle rows (muscle, group, crank_angle_deg,
                          time_s, force_N, power_W, activation, ...) of the optimal solution
-    checkpoint.json      the annealer's state (resume with --resume)
+    checkpoint.json      the annealer's (or CMA-ES's) state (resume with --resume)
 
 The stage that fills it (configuration, resume decision, bike fit, the optimisation) is
 :mod:`cyclecli.stages.optimize`.
@@ -116,12 +117,14 @@ def rms_csv(table: dict, /) -> str:
 
 
 def versions() -> dict:
-    """Versions of cyclecli, Python and the numerical libraries."""
+    """Versions of cyclecli, Python and the numerical libraries (pycma's: the CMA-ES method's)."""
+    import cma
     import numba
     import scipy
 
     return {"cyclecli": __version__, "python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "numba": numba.__version__, "platform": platform.platform()}
+            "scipy": scipy.__version__, "numba": numba.__version__, "cma": cma.__version__,
+            "platform": platform.platform()}
 
 
 def write_optimize_results(out_dir, /, *, result, criterion: Criterion,
@@ -176,7 +179,9 @@ def write_optimize_results(out_dir, /, *, result, criterion: Criterion,
         "criterion": criterion.name, "criterion_terms": criterion.to_dict()["terms"],
         "J": result.j, "objective": result.f, "mean_cadence_rpm": result.cadence_rpm,
         "status": result.status, "message": result.message, "n_eval": result.n_eval,
+        "method": getattr(result, "method", "anneal"),
         "n_wasted_speculative": result.n_wasted, "n_temperatures": result.n_temperatures,
+        "n_generations": getattr(result, "n_generations", 0),
         "n_failed": result.n_failed, "n_out_of_band": result.n_out_of_band,
         "n_not_steady": result.n_not_steady,
         "wall_time_s": result.wall_time_s, "seed": result.seed, "resumed": result.resumed,

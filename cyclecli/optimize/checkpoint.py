@@ -5,6 +5,8 @@ Layout (``format`` = ``"cyclecli-optimize-checkpoint"``, ``version`` = 1)::
     {"format": ..., "version": 1,
      "fingerprint": {...},        # everything that must match to resume: criterion, settings, targets hash, seed...
      "anneal_state": {...},       # AnnealState.to_dict() at the last temperature boundary (incl. the RNG state)
+                                  # or, for --method cmaes, "cmaes_state": CmaesState.to_dict() (the values of
+                                  # x0 and of every finished generation, replayed on resume)
      "wall_time_s": float,        # wall time spent before this checkpoint, over all sessions
      "counters": {...},           # penalty counters so far, over all sessions: n_failed, n_out_of_band,
                                   # n_not_steady (ExcitationProblem.counters())
@@ -54,11 +56,19 @@ def array_digest(*arrays) -> str:
     return h.hexdigest()
 
 
+STATE_KEYS = ("anneal_state", "cmaes_state")
+"""Where a checkpoint holds the optimiser's state: the annealer's, or CMA-ES's."""
+
+
 def make_checkpoint(anneal_state: dict, /, *, fingerprint: dict, wall_time_s: float, final: dict | None = None,
-                    counters: dict | None = None) -> dict:
-    """Assemble the checkpoint dict (``counters``: the problem's penalty counters, default none counted)."""
+                    counters: dict | None = None, state_key: str = "anneal_state") -> dict:
+    """Assemble the checkpoint dict (``counters``: the problem's penalty counters, default none counted;
+    ``state_key``: one of :data:`STATE_KEYS`).
+    """
+    if state_key not in STATE_KEYS:
+        raise ValueError(f"state_key must be one of {STATE_KEYS}")
     counters = {"n_failed": 0, "n_out_of_band": 0, "n_not_steady": 0} if counters is None else counters
-    return {"format": FORMAT, "version": VERSION, "fingerprint": fingerprint, "anneal_state": anneal_state,
+    return {"format": FORMAT, "version": VERSION, "fingerprint": fingerprint, state_key: anneal_state,
             "wall_time_s": float(wall_time_s), "counters": {k: int(v) for k, v in counters.items()}, "final": final}
 
 
@@ -86,11 +96,14 @@ def load_checkpoint(path, /) -> dict:
         raise ValueError("not a cyclecli optimisation checkpoint")
     if d.get("version") != VERSION:
         raise ValueError(f"checkpoint version {d.get('version')!r}, this cyclecli reads version {VERSION}")
-    for key in ("fingerprint", "anneal_state", "wall_time_s", "counters"):
+    for key in ("fingerprint", "wall_time_s", "counters"):
         if key not in d:
             raise ValueError(f"checkpoint lacks '{key}'")
-    if not isinstance(d["fingerprint"], dict) or not isinstance(d["anneal_state"], dict):
-        raise ValueError("checkpoint's fingerprint and anneal_state must be objects")
+    held = [k for k in STATE_KEYS if k in d]
+    if len(held) != 1:
+        raise ValueError("checkpoint must hold exactly one of 'anneal_state' and 'cmaes_state'")
+    if not isinstance(d["fingerprint"], dict) or not isinstance(d[held[0]], dict):
+        raise ValueError(f"checkpoint's fingerprint and {held[0]} must be objects")
     counters = d["counters"]
     if not (isinstance(counters, dict) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
                                                for v in counters.values())):

@@ -1,14 +1,16 @@
-"""The core entry point of ``cyclecli optimize``: anneal the excitation parameters against a criterion.
+"""The core entry point of ``cyclecli optimize``: anneal (or CMA-ES) the excitation parameters against a criterion.
 
 :func:`optimize` builds the :class:`~cyclecli.optimize.problem.ExcitationProblem`, runs
-:func:`~cyclecli.optimize.anneal.anneal` with a generator seeded from ``seed``, writes a checkpoint after every
-temperature (and on Ctrl-C) and resumes from one. It knows no file formats beyond the JSON checkpoint and no
-model internals: the batch simulation is passed in.
+:func:`~cyclecli.optimize.anneal.anneal` with a generator seeded from ``seed`` (``method="anneal"``, the paper's)
+or :func:`~cyclecli.optimize.cmaes.cmaes` (``method="cmaes"``) on the same problem, writes a checkpoint after
+every temperature (CMA-ES: about every 100 evaluations and at every restart; and on Ctrl-C) and resumes from one.
+It knows no file formats beyond the JSON checkpoint and no model internals: the batch simulation is passed in.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import logging
 import signal
 import time
@@ -19,16 +21,19 @@ import numpy as np
 from cyclecli import signals
 from cyclecli.optimize.anneal import AnnealResult, AnnealStatus, anneal
 from cyclecli.optimize.checkpoint import (
+    CheckpointMismatch,
     array_digest,
     check_fingerprint,
     load_checkpoint,
     make_checkpoint,
     save_checkpoint,
 )
+from cyclecli.optimize.cmaes import CmaesResult, CmaesSettings, cmaes
 from cyclecli.optimize.criteria import Criterion, TrackingTargets
 from cyclecli.optimize.problem import (
     N_GROUPS,
     N_PARAMS,
+    P_MAGNITUDE,
     ExcitationProblem,
     ProblemSettings,
     parameter_names,
@@ -36,6 +41,13 @@ from cyclecli.optimize.problem import (
 )
 
 logger = logging.getLogger(__name__)
+
+
+class Method(enum.StrEnum):
+    """Optimisation method (``--method``): the paper's annealer, or CMA-ES with IPOP restarts."""
+
+    ANNEAL = "anneal"  # Goffe et al. (1994) simulated annealing, NH98's method (cyclecli.optimize.anneal)
+    CMAES = "cmaes"  # pycma CMA-ES, one batch per generation (cyclecli.optimize.cmaes)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,7 +122,12 @@ class OptimizationResult:
     resumed : bool
     tracked : ndarray, shape (7, n_grid)
         Tracked curves of the last revolution at ``x`` (what the criterion compared with the targets).
-    anneal : AnnealResult
+    anneal : AnnealResult or CmaesResult
+        The optimiser's own result record.
+    method : str
+        ``anneal`` or ``cmaes``.
+    n_generations : int
+        Finished CMA-ES generations (0 for the annealer).
     """
 
     x: np.ndarray
@@ -129,7 +146,9 @@ class OptimizationResult:
     wall_time_s: float
     resumed: bool
     tracked: np.ndarray | None = dataclasses.field(default=None, repr=False)
-    anneal: AnnealResult | None = dataclasses.field(default=None, repr=False)
+    anneal: AnnealResult | CmaesResult | None = dataclasses.field(default=None, repr=False)
+    method: str = "anneal"
+    n_generations: int = 0
 
 
 class OptimizationInterrupted(Exception):
@@ -142,17 +161,21 @@ class OptimizationInterrupted(Exception):
         of this run was written).
     n_eval, n_temperatures : int
         Evaluations and completed temperatures held by that checkpoint.
+    n_generations : int or None
+        Completed CMA-ES generations held by it (None for the annealer).
     signum : int
         The signal (``signal.SIGINT`` for a plain KeyboardInterrupt).
     """
 
-    def __init__(self, checkpoint_path, n_eval, *, n_temperatures: int = 0, signum: int = signal.SIGINT):
+    def __init__(self, checkpoint_path, n_eval, *, n_temperatures: int = 0, signum: int = signal.SIGINT,
+                 n_generations: int | None = None):
         where = (f"checkpoint {checkpoint_path}" if checkpoint_path is not None
                  else "before the first evaluation finished, no checkpoint written")
         super().__init__(f"interrupted after {n_eval} evaluations; {where}")
         self.checkpoint_path = checkpoint_path
         self.n_eval = int(n_eval)
         self.n_temperatures = int(n_temperatures)
+        self.n_generations = n_generations
         self.signum = int(signum)
 
     @property
@@ -160,18 +183,42 @@ class OptimizationInterrupted(Exception):
         """``128 + signum``: 130 for SIGINT, 143 for SIGTERM."""
         return 128 + self.signum
 
+    @property
+    def done(self) -> str:
+        """What the checkpoint holds, e.g. ``3 finished temperatures`` or ``40 finished generations``."""
+        if self.n_generations is None:
+            return _done_words({"n_temperatures": self.n_temperatures})
+        return _done_words({"n_generations": self.n_generations})
+
+
+def _done_words(st: dict, /) -> str:
+    """``N finished temperatures`` of an annealer's state, ``N finished generations`` of a CMA-ES state."""
+    if "n_generations" in st:
+        return f"{st['n_generations']} finished generations"
+    return f"{st['n_temperatures']} finished temperatures"
+
 
 def fingerprint(criterion: Criterion, targets: TrackingTargets, x0, /, *, anneal_settings: AnnealSettings,
-                problem_settings: ProblemSettings, free, seed: int, model_sha256: str | None = None) -> dict:
+                problem_settings: ProblemSettings, free, seed: int, model_sha256: str | None = None,
+                cmaes_settings: CmaesSettings | None = None) -> dict:
     """What a checkpoint must match to be resumed (everything but the evaluation budget and the worker count).
 
     ``model_sha256`` (:func:`cyclecli.io.optimize_results.model_digest`: the model and muscle files) makes a
-    resume with an edited model file fail with a clear message instead of silently mixing two models.
+    resume with an edited model file fail with a clear message instead of silently mixing two models. With
+    ``cmaes_settings`` (method ``cmaes``) the CMA-ES settings and the pycma version take the place of the
+    annealer's schedule (the annealer's fingerprint is unchanged, so its earlier checkpoints still resume).
     """
-    a = dataclasses.asdict(anneal_settings)
-    a.pop("maxevl")
+    if cmaes_settings is None:
+        method = {"anneal": dataclasses.asdict(anneal_settings)}
+        method["anneal"].pop("maxevl")
+    else:
+        import cma
+
+        method = {"method": Method.CMAES.value, "cmaes": dataclasses.asdict(cmaes_settings),
+                  "pycma_version": cma.__version__}
+        method["cmaes"].pop("maxevl")
     # the EMG weight reading is also inside "problem"; on its own it is named first in a mismatch message
-    return {"criterion": criterion.to_dict(), "anneal": a, "problem": dataclasses.asdict(problem_settings),
+    return {"criterion": criterion.to_dict(), **method, "problem": dataclasses.asdict(problem_settings),
             "emg_weight_reading": str(problem_settings.emg_weight_reading),
             "model_sha256": model_sha256,
             "free": [bool(v) for v in np.asarray(free)], "x0": [float(v) for v in np.asarray(x0)],
@@ -191,7 +238,8 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
              anneal_settings: AnnealSettings | None = None, problem_settings: ProblemSettings | None = None,
              seed: int = 0, free=None, batch_size: int = 1, checkpoint_path=None, resume: bool = False,
              progress=None, stop_after_temperatures: int | None = None,
-             model_sha256: str | None = None) -> OptimizationResult:
+             model_sha256: str | None = None, method: Method | str = Method.ANNEAL,
+             cmaes_settings: CmaesSettings | None = None) -> OptimizationResult:
     """Find the excitation parameters that minimise ``criterion`` against ``targets``.
 
     Parameters
@@ -220,11 +268,16 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
     resume : bool
         Continue from ``checkpoint_path`` (which must match this problem, see :func:`fingerprint`).
     progress : callable, optional
-        ``progress(AnnealProgress)`` after every sweep.
+        ``progress(AnnealProgress)`` after every sweep (``progress(CmaesProgress)`` after every generation).
     stop_after_temperatures : int, optional
-        Stop (status ``stopped``, resumable) once this many temperatures are complete.
+        Stop (status ``stopped``, resumable) once this many temperatures (CMA-ES: generations, at a checkpoint)
+        are complete.
     model_sha256 : str, optional
         Digest of the model behind ``simulate_batch``; part of the checkpoint fingerprint.
+    method : Method
+        ``anneal`` (default) or ``cmaes``; the budget of CMA-ES is ``cmaes_settings.maxevl``.
+    cmaes_settings : CmaesSettings, optional
+        Default ``CmaesSettings()``; only for ``method="cmaes"``.
 
     Returns
     -------
@@ -237,7 +290,11 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
     FileNotFoundError, ValueError, CheckpointMismatch
         For ``resume`` without a usable matching checkpoint.
     """
+    method = Method(method)
     anneal_settings = AnnealSettings() if anneal_settings is None else anneal_settings
+    if method is Method.CMAES:
+        cmaes_settings = CmaesSettings() if cmaes_settings is None else cmaes_settings
+    state_key = "cmaes_state" if method is Method.CMAES else "anneal_state"
     problem_settings = ProblemSettings() if problem_settings is None else problem_settings
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (N_PARAMS,):
@@ -249,19 +306,23 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                if f and not a <= v <= b]
         raise ValueError(f"starting point outside the bounds at {', '.join(bad)}")
     fp = fingerprint(criterion, targets, x0, anneal_settings=anneal_settings, problem_settings=problem_settings,
-                     free=problem.free, seed=seed, model_sha256=model_sha256)
+                     free=problem.free, seed=seed, model_sha256=model_sha256,
+                     cmaes_settings=cmaes_settings if method is Method.CMAES else None)
     state = None
     wall_before = 0.0
     if resume:
         if checkpoint_path is None:
             raise ValueError("resume needs a checkpoint_path")
         ck = load_checkpoint(checkpoint_path)
+        stored_method = ck["fingerprint"].get("method", Method.ANNEAL.value)
+        if stored_method != method.value:
+            raise CheckpointMismatch(f"checkpoint was made with method = {stored_method}, this run has "
+                                     f"{method.value}; use the same method or a new output folder", key="method")
         check_fingerprint(ck["fingerprint"], fp)
-        state = ck["anneal_state"]
+        state = ck[state_key]
         problem.set_counters(ck["counters"])
         wall_before = float(ck["wall_time_s"])
-        logger.info("resuming from %s: %d evaluations, %d temperatures done", checkpoint_path, state["n_eval"],
-                    state["n_temperatures"])
+        logger.info("resuming from %s: %d evaluations, %s", checkpoint_path, state["n_eval"], _done_words(state))
     rng = np.random.default_rng(seed)
     t_start = time.perf_counter()
     last = {"state": state, "saved": state is not None,
@@ -273,31 +334,41 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
             last["state"], last["counters"], last["saved"] = st, counters, False
             save_checkpoint(checkpoint_path, make_checkpoint(
                 st, fingerprint=fp, counters=counters, wall_time_s=wall_before + time.perf_counter() - t_start,
-                **kw))
+                state_key=state_key, **kw))
             last["saved"] = True
-        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {st['n_temperatures']} finished temperatures "
-                                 f"({st['n_eval']} evaluations); continue with --resume")
+        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {_done_words(st)} ({st['n_eval']} "
+                                 "evaluations); continue with --resume")
 
     def on_checkpoint(st: dict):
         if checkpoint_path is not None:
             save(st, counters=problem.counters())
         else:
             last["state"], last["counters"] = st, problem.counters()
-        return stop_after_temperatures is not None and st["n_temperatures"] >= stop_after_temperatures
+        done = st["n_generations"] if method is Method.CMAES else st["n_temperatures"]
+        return stop_after_temperatures is not None and done >= stop_after_temperatures
 
     if state is not None and checkpoint_path is not None:
-        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {state['n_temperatures']} finished "
-                                 f"temperatures ({state['n_eval']} evaluations); continue with --resume")
+        signals.set_exit_message(f"checkpoint {checkpoint_path} holds {_done_words(state)} ({state['n_eval']} "
+                                 "evaluations); continue with --resume")
 
     s = anneal_settings
     final = ck.get("final") if resume else None
     try:
         if final and final.get("status") == AnnealStatus.CONVERGED.value:
             # A converged run is finished: resuming it returns its result (its best point is re-simulated below).
-            res = AnnealResult(x=np.asarray(final["x_free"], dtype=float), f=float(final["f"]),
-                               n_eval=int(final["n_eval"]), status=AnnealStatus.CONVERGED, message=final["message"],
-                               seed=seed, n_temperatures=int(final["n_temperatures"]),
-                               n_wasted=int(final["n_wasted"]), state=state)
+            done = dict(x=np.asarray(final["x_free"], dtype=float), f=float(final["f"]), n_eval=int(final["n_eval"]),
+                        status=AnnealStatus.CONVERGED, message=final["message"], seed=seed, state=state)
+            res = (CmaesResult(**done, n_generations=int(final["n_generations"])) if method is Method.CMAES else
+                   AnnealResult(**done, n_temperatures=int(final["n_temperatures"]),
+                                n_wasted=int(final["n_wasted"])))
+        elif method is Method.CMAES:
+            logger.info("CMA-ES from %s (the first batch compiles the model on a cold numba cache)",
+                        "the checkpoint" if state is not None else "the starting point")
+            angle = np.arange(N_PARAMS) < P_MAGNITUDE
+            periodic = problem.restrict(angle & (hi - lo >= 360.0))
+            res = cmaes(problem, problem.restrict(x0), problem.lower, problem.upper, periodic=periodic,
+                        settings=cmaes_settings, seed=seed, state=state, callback=progress,
+                        on_checkpoint=on_checkpoint)
         else:
             logger.info("annealing from %s (the first batch compiles the model on a cold numba cache)",
                         "the checkpoint" if state is not None else "the starting point")
@@ -313,14 +384,16 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
         problem.penalised(x_best[None, :], best_sim)
         info = problem.last_info
         if checkpoint_path is not None:
-            converged = res.status is AnnealStatus.CONVERGED
+            # every CMA-ES generation is a boundary: its final state resumes exactly, whatever the status
+            converged = res.status is AnnealStatus.CONVERGED or method is Method.CMAES
             boundary = res.state if converged else last["state"]
             final = {"status": res.status.value, "message": res.message, "x_free": [float(v) for v in res.x],
                      "f": float(res.f), "n_eval": int(res.n_eval), "n_wasted": int(res.n_wasted),
-                     "n_temperatures": int(res.n_temperatures)}
+                     "n_temperatures": int(res.n_temperatures),
+                     "n_generations": int(getattr(res, "n_generations", 0))}
             with signals.critical():
                 save_checkpoint(checkpoint_path, make_checkpoint(
-                    boundary, fingerprint=fp, wall_time_s=wall, final=final,
+                    boundary, fingerprint=fp, wall_time_s=wall, final=final, state_key=state_key,
                     counters=counters if converged else last["counters"]))
     except Exception:
         if signals.received() is None:
@@ -343,7 +416,8 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                               n_temperatures=int(res.n_temperatures), n_failed=counters["n_failed"],
                               n_out_of_band=counters["n_out_of_band"], n_not_steady=counters["n_not_steady"],
                               seed=int(seed), wall_time_s=float(wall), resumed=bool(resume),
-                              tracked=np.asarray(best_sim.tracked, dtype=float)[0], anneal=res)
+                              tracked=np.asarray(best_sim.tracked, dtype=float)[0], anneal=res,
+                              method=method.value, n_generations=int(getattr(res, "n_generations", 0)))
 
 
 def _interrupted(last: dict, checkpoint_path, signum: int) -> OptimizationInterrupted:
@@ -351,7 +425,8 @@ def _interrupted(last: dict, checkpoint_path, signum: int) -> OptimizationInterr
     st = last["state"]
     on_disk = checkpoint_path is not None and st is not None and last["saved"]
     return OptimizationInterrupted(checkpoint_path if on_disk else None, st["n_eval"] if st else 0,
-                                   n_temperatures=st["n_temperatures"] if st else 0, signum=signum)
+                                   n_temperatures=st["n_temperatures"] if st else 0, signum=signum,
+                                   n_generations=st.get("n_generations") if st else None)
 
 
 def resume_checkpoint_path(out_dir, /) -> Path:

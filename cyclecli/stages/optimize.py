@@ -18,8 +18,11 @@ Configuration file (``--config``, strict TOML; every key optional, defaults as l
     batch_size = 0              # speculative batch of trial points (0 = number of workers)
     peak_force_scale = 1.0      # factor on every actuator's peak isometric force (NH98 sensitivity: 0.9, 1.1)
     backend = "threads"         # "threads" (simulate_batch on N threads) or "processes"
+    method = "anneal"           # "anneal" (Goffe et al. 1994, the paper's) or "cmaes" (pycma, IPOP restarts)
     [anneal]                    # AnnealSettings: t0, rt, ns, nt, c, eps, neps, maxevl, step0_angle_deg,
                                 # step0_magnitude
+    [cmaes]                     # CmaesSettings: sigma0, popsize, restarts, incpopsize, tolfun, tolx,
+                                # restart_from, diagonal_generations, maxevl
     [bike_fit]                  # where the model sits on the bicycle (docs/model.md)
     source = "targets"          # "targets" (subjects' mean hip joint centre re crank spindle and crank length,
                                 # recorded by inverse-dynamics) or "model" (the model file's [bicycle])
@@ -55,10 +58,11 @@ from cyclecli.io.optimize_results import (
     write_optimize_results,
 )
 from cyclecli.model.bikefit import BikeFitSource
+from cyclecli.optimize.cmaes import CmaesSettings
 from cyclecli.optimize.criteria import EmgWeightReading, TrackingTargets, emg_arrays_from_groups
 from cyclecli.optimize.parallel import Backend
 from cyclecli.optimize.problem import ProblemSettings, parameter_names
-from cyclecli.optimize.run import AnnealSettings, OptimizationResult
+from cyclecli.optimize.run import AnnealSettings, Method, OptimizationResult
 
 logger = logging.getLogger(__name__)
 
@@ -114,7 +118,9 @@ class OptimizeConfig:
     batch_size: int = 0
     peak_force_scale: float = 1.0
     backend: Backend = Backend.THREADS
+    method: Method = Method.ANNEAL
     anneal: AnnealSettings = AnnealSettings()
+    cmaes: CmaesSettings = CmaesSettings()
     problem: ProblemSettings = ProblemSettings()
     bike_fit: BikeFitConfig = BikeFitConfig()
 
@@ -212,6 +218,8 @@ class OptimizeStageConfig:
         naming them). Excludes ``resume``.
     emg_weight_reading : EmgWeightReading, optional
         Overrides ``[problem] emg_weight_reading`` (what n is in the J7 weight W = n / (2 n_mus)).
+    method : Method, optional
+        Overrides ``method`` of the configuration (``anneal``, the default, or ``cmaes``).
     """
 
     criterion: str = "J7"
@@ -222,6 +230,7 @@ class OptimizeStageConfig:
     resume: ResumeMode = ResumeMode.NEVER
     force: bool = False
     emg_weight_reading: EmgWeightReading | None = None
+    method: Method | None = None
 
     def __post_init__(self):
         if self.maxevl is not None and self.maxevl < 1:
@@ -288,8 +297,10 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
     targets_dir = inputs
     criterion, config_path, seed, workers, maxevl = (config.criterion, config.config, config.seed, config.workers,
                                                      config.maxevl)
-    resume, force, emg_weight_reading = config.resume, config.force, config.emg_weight_reading
+    resume, force, emg_weight_reading, method = config.resume, config.force, config.emg_weight_reading, config.method
     config = load_optimize_config(config_path)
+    if method is not None:
+        config = dataclasses.replace(config, method=Method(method))
     if emg_weight_reading is not None:
         config = dataclasses.replace(config, problem=dataclasses.replace(
             config.problem, emg_weight_reading=EmgWeightReading(emg_weight_reading)))
@@ -298,6 +309,7 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
     targets = tracking_targets_from(raw_targets, emg_sd_fallback_deg=config.emg_sd_fallback_deg)
     n_grid = _check_grid(targets, raw_targets.path)
     anneal_settings = config.anneal if maxevl is None else dataclasses.replace(config.anneal, maxevl=int(maxevl))
+    cmaes_settings = config.cmaes if maxevl is None else dataclasses.replace(config.cmaes, maxevl=int(maxevl))
     if anneal_settings.maxevl < 1:
         raise UserInputError("expected a positive evaluation budget", key="maxevl")
     if config.initial:
@@ -348,6 +360,7 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
     try:
         result = optimize(targets, crit, simulate_batch=evaluator if simulator is None else simulator, x0=x0,
                           anneal_settings=anneal_settings, problem_settings=config.problem, seed=seed,
+                          method=config.method, cmaes_settings=cmaes_settings,
                           batch_size=batch_size, checkpoint_path=ck, resume=resume, progress=progress,
                           model_sha256=(model_digest(model_path, bike_fit=fit, peak_force_scale=config.peak_force_scale)
                                         if simulator is None else None))
@@ -369,7 +382,7 @@ def run_optimize(inputs, /, *, out_dir, config: OptimizeStageConfig, progress=No
         logger.warning("the 4th revolution of the optimum is not at steady state: delta KE %.2f J = %.1f %% of the "
                        "work per revolution (tolerance %g %%)", energetics["delta_kinetic_energy_J"],
                        100 * energetics["delta_kinetic_energy_fraction"], 100 * energetics["steady_state_tolerance"])
-    configuration = configuration_record(dataclasses.replace(config, anneal=anneal_settings),
+    configuration = configuration_record(dataclasses.replace(config, anneal=anneal_settings, cmaes=cmaes_settings),
                                          criterion=crit.to_dict(), seed=int(seed), workers=workers,
                                          batch_size=batch_size, targets=str(raw_targets.path),
                                          initial=str(init_path or ""), x0=[float(v) for v in x0])
