@@ -329,3 +329,47 @@ def test_process_workers_die_with_a_sigkilled_main_process(spawn, tmp_path):
     while any(_alive(p) for p in workers) and time.monotonic() < end:
         time.sleep(0.05)
     assert not [p for p in workers if _alive(p)]
+
+
+CMAES_CONFIG = 'method = "cmaes"\n[cmaes]\npopsize = 6\n'
+CMAES_BUDGET = 250
+
+
+def test_cmaes_signal_then_resume_gives_the_uninterrupted_result(spawn, tmp_path, twin_targets):
+    """--method cmaes: SIGINT after its first checkpoint past x0 (about 100 evaluations) plus a random offset:
+    exit 130 within 5 s with the checkpoint on disk; --resume replays it and ends exactly where the uninterrupted
+    run ends."""
+    cfg = tmp_path / "cmaes.toml"
+    cfg.write_text(CMAES_CONFIG)
+    base = ["--workers", "1", "--maxevl", str(CMAES_BUDGET), "--config", str(cfg)]
+    ref_out = tmp_path / "ref"
+    r = subprocess.run(_optimize_args(twin_targets, ref_out, *base), env=_env(), capture_output=True, text=True,
+                       timeout=HANG_GUARD_S)
+    assert r.returncode == 0, r.stdout + r.stderr
+    ref = json.loads((ref_out / "result.json").read_text())
+    out = tmp_path / "o"
+    ck = out / "checkpoint.json"
+    proc = spawn(_optimize_args(twin_targets, out, *base), env=_env())
+
+    def generations_done():
+        try:
+            return json.loads(ck.read_text())["cmaes_state"]["n_generations"] >= 1
+        except (OSError, ValueError, KeyError):
+            return False
+
+    assert proc.wait_until(generations_done), proc.output
+    time.sleep(random.uniform(0.0, 0.5))
+    dt = _signal_and_wait(proc, signal.SIGINT)
+    assert proc.popen.returncode == 130, proc.output
+    assert dt <= EXIT_BUDGET_S, proc.output
+    assert "Traceback" not in proc.output and "finished generations" in proc.output, proc.output
+    saved = json.loads(ck.read_text())
+    assert saved["final"] is None and saved["cmaes_state"]["n_generations"] >= 1
+    assert not (out / "result.json").exists()
+    _no_stray_files(out)
+    resumed = spawn(_optimize_args(twin_targets, out, *base, "--resume"), env=_env())
+    assert resumed.wait() == 0, resumed.output
+    res = json.loads((out / "result.json").read_text())
+    for key in ("status", "n_eval", "J", "objective", "n_generations", "method"):
+        assert res[key] == ref[key], key
+    assert (out / "excitations.toml").read_text() == (ref_out / "excitations.toml").read_text()
