@@ -207,3 +207,42 @@ def test_checkpoint_of_the_other_method_is_refused(tmp_path):
         optimize(t, NAMED_CRITERIA["J6"], method="cmaes", resume=True,
                  cmaes_settings=dataclasses.replace(TOY, maxevl=50, sigma0=0.2), **kw)
     assert info.value.key == "cmaes"
+
+
+def constrained_sphere(X):
+    """min |x|^2 subject to x_0 >= 1 (optimum 1 at (1, 0, ...)); penalised value and (criterion, constraint)."""
+    X = np.atleast_2d(X)
+    f = np.sum(X ** 2, axis=1)
+    g = 1.0 - X[:, 0]
+    return f + 1e6 * np.maximum(g, 0.0) ** 2 * (1 + 1e3 * (g > 0)), np.column_stack([f, g])
+
+
+def test_augmented_lagrangian_ranks_by_criterion_and_constraint():
+    settings = CmaesSettings(sigma0=0.1, restarts=0, constraints="lagrangian", tolx=1e-9, tolfun=1e-9, maxevl=4000)
+    args = (constrained_sphere, np.full(5, 0.5), np.full(5, -3.0), np.full(5, 3.0))
+    r = cmaes(*args, settings=settings, seed=3)
+    assert r.f == pytest.approx(1.0, abs=1e-3) and r.x[0] >= 1.0 - 1e-6
+    np.testing.assert_allclose(r.x[1:], 0.0, atol=0.02)
+    assert len(r.state["aux"]) == r.n_generations and len(r.state["aux"][0][0]) == 2
+    # the checkpoint holds the criterion and constraint values too: a resume replays the Lagrangian exactly
+    saved = []
+    part = cmaes(*args, settings=settings, seed=3, on_checkpoint=lambda st: saved.append(st) or len(saved) == 4)
+    assert part.status is AnnealStatus.STOPPED
+    resumed = cmaes(*args, settings=settings, seed=3, state=json.loads(json.dumps(saved[-1])))
+    assert resumed.f == r.f and resumed.state == r.state
+
+
+def test_lagrangian_on_the_excitation_problem_resumes_exactly(tmp_path):
+    t = twin_targets()
+    settings = dataclasses.replace(TOY, constraints="lagrangian")
+    kw = dict(x0=start_point(), seed=3, free=FREE, method="cmaes", cmaes_settings=settings)
+    full = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, **kw)
+    ck = tmp_path / "checkpoint.json"
+    part = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck,
+                    stop_after_temperatures=20, **kw)
+    assert part.status == "stopped"
+    aux = load_checkpoint(ck)["cmaes_state"]["aux"]
+    assert len(aux[0][0]) == 3  # criterion, cadence and steady-state constraints
+    resumed = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck, resume=True, **kw)
+    assert resumed.f == full.f and resumed.n_eval == full.n_eval
+    np.testing.assert_array_equal(resumed.x, full.x)

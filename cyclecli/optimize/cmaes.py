@@ -86,6 +86,11 @@ class CmaesSettings:
     restart_from : {"best", "start"}
         Mean of a restart: the best point so far (default, see the module docstring), or x0 (classic IPOP with
         a fixed start, for multimodal problems with a broad basin structure such as Rastrigin's).
+    constraints : {"penalty", "lagrangian"}
+        How pycma ranks a generation: by the penalised objective itself (``penalty``), or (``lagrangian``) by
+        pycma's augmented Lagrangian ``ConstrainedFitnessAL`` of the raw criterion and the constraint values that
+        ``func`` then returns too (Atamna et al. 2016), whose coefficients adapt so that the constraints do not
+        swamp the criterion in the ranking. The best point is always the one of the lowest penalised objective.
     diagonal_generations : int
         Generations of a descent with a diagonal covariance matrix (pycma's ``CMA_diagonal``; sep-CMA learns the
         n variances about n times faster, at the cost of correlations); 0 = full covariance from the start.
@@ -100,6 +105,7 @@ class CmaesSettings:
     tolfun: float = 0.1
     tolx: float = 1e-4
     restart_from: str = "best"
+    constraints: str = "penalty"
     diagonal_generations: int = 0
     maxevl: int = 20_000
 
@@ -112,6 +118,8 @@ class CmaesSettings:
             raise ValueError("restarts and diagonal_generations must be >= 0 and maxevl >= 1")
         if self.restart_from not in ("best", "start"):
             raise ValueError(f"restart_from must be 'best' or 'start', got {self.restart_from!r}")
+        if self.constraints not in ("penalty", "lagrangian"):
+            raise ValueError(f"constraints must be 'penalty' or 'lagrangian', got {self.constraints!r}")
         if not self.incpopsize >= 1.0:
             raise ValueError(f"incpopsize must be >= 1, got {self.incpopsize!r}")
         if not (self.tolfun >= 0.0 and self.tolx >= 0.0):
@@ -212,6 +220,7 @@ class CmaesState:
     x_best: list
     mean: list = dataclasses.field(default_factory=list)
     sigma: float = float("nan")
+    aux: list = dataclasses.field(default_factory=list)  # per generation: [criterion, g_1..g_k] per candidate
 
     @property
     def n_generations(self) -> int:
@@ -224,7 +233,7 @@ class CmaesState:
                 "history": [[float(v) for v in g] for g in self.history], "n_eval": int(self.n_eval),
                 "n_generations": self.n_generations, "n_temperatures": 0, "f_best": float(self.f_best),
                 "x_best": [float(v) for v in self.x_best], "mean": [float(v) for v in self.mean],
-                "sigma": float(self.sigma)}
+                "sigma": float(self.sigma), "aux": [[[float(v) for v in row] for row in g] for g in self.aux]}
 
     @classmethod
     def from_dict(cls, d: dict) -> CmaesState:
@@ -236,7 +245,7 @@ class CmaesState:
             raise ValueError("CMA-ES state: n_eval does not match its history")
         return cls(f0=float(d["f0"]), history=history, n_eval=int(d["n_eval"]), f_best=float(d["f_best"]),
                    x_best=[float(v) for v in d["x_best"]], mean=[float(v) for v in d["mean"]],
-                   sigma=float(d["sigma"]))
+                   sigma=float(d["sigma"]), aux=[[[float(v) for v in row] for row in g] for g in d["aux"]])
 
 
 class _Box:
@@ -341,19 +350,24 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
     rng = np.random.default_rng(seed)
     replay = CmaesState.from_dict(state) if state is not None else None
 
+    lagrangian = settings.constraints == "lagrangian"
+
     def evaluate(X, g):
+        """Penalised values (m,) and, for the augmented Lagrangian, criterion and constraints (m, 1 + k)."""
         if replay is not None and g < replay.n_generations:
             vals = np.asarray(replay.history[g], dtype=float)
-            if vals.shape != (X.shape[0],):
+            if vals.shape != (X.shape[0],) or (lagrangian and len(replay.aux[g]) != X.shape[0]):
                 raise ValueError("checkpoint does not replay: its generation sizes differ from this run's")
-            return vals
-        vals = np.asarray(func(X), dtype=float).reshape(-1)
+            return vals, (np.asarray(replay.aux[g], dtype=float) if lagrangian else None)
+        out = func(X)
+        vals, aux = (out[0], np.asarray(out[1], dtype=float)) if lagrangian else (out, None)
+        vals = np.asarray(vals, dtype=float).reshape(-1)
         session["evaluated"] += X.shape[0]
-        return np.where(np.isfinite(vals), vals, np.inf)
+        return np.where(np.isfinite(vals), vals, np.inf), aux
 
     session = {"evaluated": 0}
     t_start = time.perf_counter()
-    f0 = replay.f0 if replay is not None else float(evaluate(x0[None, :], -1)[0])
+    f0 = replay.f0 if replay is not None else float(evaluate(x0[None, :], -1)[0][0])
     z_best = box.to_z(x0)
     st = CmaesState(f0=f0, history=[], n_eval=1, f_best=f0, x_best=[float(v) for v in x0],
                     mean=[float(v) for v in z_best], sigma=float(settings.sigma0))
@@ -385,6 +399,7 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
 
     while status is None:
         es = _strategy(z_best, settings.sigma0, lam, box, settings, rng)
+        alf = _LagrangianFitness() if lagrangian else None
         f_start = st.f_best
         while True:
             if st.n_eval + lam > maxevl:
@@ -395,11 +410,15 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 Z = np.array(es.ask())
-                f = evaluate(box.to_x(Z), st.n_generations)
-                es.tell(list(Z), [float(v) for v in f])
+                f, aux = evaluate(box.to_x(Z), st.n_generations)
+                es.tell(list(Z), [float(v) for v in f] if aux is None else _lagrangian_fitness(alf, Z, aux))
+                if aux is not None:
+                    alf.update(es)
                 stop = dict(es.stop())
             _log_warnings(caught)
             st.history.append([float(v) for v in f])
+            if aux is not None:
+                st.aux.append([[float(v) for v in row] for row in aux])
             st.n_eval += lam
             st.mean, st.sigma = [float(v) for v in es.mean], float(es.sigma)
             k = int(np.argmin(f))
@@ -436,6 +455,26 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
     return CmaesResult(x=np.asarray(st.x_best, dtype=float), f=float(st.f_best), n_eval=int(st.n_eval),
                        status=status, message=message, seed=seed, n_generations=st.n_generations,
                        n_descents=descent + 1, sigma=float(es.sigma), popsize=int(lam), state=st.to_dict())
+
+
+class _LagrangianFitness:
+    """pycma's ``ConstrainedFitnessAL`` fed with values computed beforehand for a whole generation."""
+
+    def __init__(self):
+        import cma
+
+        self.table: dict = {}
+        self.al = cma.ConstrainedFitnessAL(lambda z: self.table[np.asarray(z).tobytes()][0],
+                                           lambda z: list(self.table[np.asarray(z).tobytes()][1:]), archives=False)
+
+    def update(self, es):
+        self.al.update(es)
+
+
+def _lagrangian_fitness(alf: _LagrangianFitness, Z, aux, /) -> list:
+    """Augmented-Lagrangian fitness of the candidates Z from their criterion and constraint values ``aux``."""
+    alf.table = {z.tobytes(): row for z, row in zip(Z, aux, strict=True)}
+    return [float(alf.al(z)) for z in Z]
 
 
 def _check_replay(replay: CmaesState, st: CmaesState) -> None:

@@ -366,7 +366,8 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                         "the checkpoint" if state is not None else "the starting point")
             angle = np.arange(N_PARAMS) < P_MAGNITUDE
             periodic = problem.restrict(angle & (hi - lo >= 360.0))
-            res = cmaes(problem, problem.restrict(x0), problem.lower, problem.upper, periodic=periodic,
+            func = problem if cmaes_settings.constraints == "penalty" else _LagrangianTerms(problem)
+            res = cmaes(func, problem.restrict(x0), problem.lower, problem.upper, periodic=periodic,
                         settings=cmaes_settings, seed=seed, state=state, callback=progress,
                         on_checkpoint=on_checkpoint)
         else:
@@ -418,6 +419,33 @@ def optimize(targets: TrackingTargets, criterion: Criterion, /, *, simulate_batc
                               seed=int(seed), wall_time_s=float(wall), resumed=bool(resume),
                               tracked=np.asarray(best_sim.tracked, dtype=float)[0], anneal=res,
                               method=method.value, n_generations=int(getattr(res, "n_generations", 0)))
+
+
+class _LagrangianTerms:
+    """The problem's penalised values and, per candidate, what CMA-ES's augmented Lagrangian ranks: the raw
+    criterion and the constraints in band widths (cadence; steady state when it is on), <= 0 inside the bands.
+
+    A failed simulation has no criterion: it gets the largest criterion of its batch (the failure penalty if all
+    failed) and constraint values of 10 band widths.
+    """
+
+    FAILED_EXCESS = 10.0
+
+    def __init__(self, problem: ExcitationProblem):
+        self.problem = problem
+
+    def __call__(self, Z, /):
+        f = self.problem(Z)
+        info, s = self.problem.last_info, self.problem.settings
+        failed = np.asarray(info.failed, dtype=bool)
+        j = np.asarray(info.j, dtype=float)
+        worst = np.nanmax(j[~failed]) if np.any(~failed) else s.failure_penalty
+        g = [(np.abs(info.cadence_rpm - s.target_cadence_rpm) - s.cadence_band_rpm) / s.cadence_band_rpm]
+        if s.steady_state_penalty_weight > 0:
+            g.append((np.abs(info.delta_ke_fraction) - s.steady_state_band) / s.steady_state_band)
+        aux = np.column_stack([np.where(failed, worst, j), *g])
+        aux[failed, 1:] = self.FAILED_EXCESS
+        return f, aux
 
 
 def _interrupted(last: dict, checkpoint_path, signum: int) -> OptimizationInterrupted:
