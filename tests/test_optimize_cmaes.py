@@ -27,12 +27,17 @@ def rastrigin(X):
 RASTRIGIN_BOX = 5.12
 
 
+def plain(**kw):
+    """Settings for a plain objective (values only): ranked by the values, no augmented Lagrangian."""
+    return CmaesSettings(constraints="penalty", **kw)
+
+
 @pytest.mark.parametrize("seed", [0, 2])
 def test_golden_rastrigin_ipop_finds_the_global_minimum(seed):
     # Auger & Hansen (2005): IPOP restarts with a growing population solve Rastrigin where one descent stops in a
     # local minimum. From (3, 3, 3), a local minimum far from 0, with restarts from that start.
     n = 3
-    settings = CmaesSettings(sigma0=0.3, restarts=4, restart_from="start", tolfun=1e-10, tolx=1e-10,
+    settings = plain(sigma0=0.3, restarts=4, restart_from="start", tolfun=1e-10, tolx=1e-10,
                              maxevl=100_000)
     one = cmaes(rastrigin, np.full(n, 3.0), np.full(n, -RASTRIGIN_BOX), np.full(n, RASTRIGIN_BOX),
                 settings=dataclasses.replace(settings, restarts=0), seed=seed)
@@ -49,7 +54,7 @@ def test_golden_judge_from_the_local_minimum():
     # Goffe et al. (1994): Judge's function has its global minimum 16.0817 at (0.864, 1.23) and a local one
     # 20.9805 at (2.354, -0.319), where a local method started there stays; restarts from the best point with a
     # larger population and a step of 2 (10 % of the box) leave it.
-    settings = CmaesSettings(sigma0=0.1, restarts=3, tolfun=1e-9, tolx=1e-9, maxevl=20_000)
+    settings = plain(sigma0=0.1, restarts=3, tolfun=1e-9, tolx=1e-9, maxevl=20_000)
     r = cmaes(judge_batch, [2.354471, -0.319186], [-10.0, -10.0], [10.0, 10.0], settings=settings, seed=2)
     assert r.status is AnnealStatus.CONVERGED
     assert r.f == pytest.approx(16.0817, abs=1e-4)
@@ -69,7 +74,7 @@ def test_periodic_coordinates_wrap_across_the_bound():
         return f(X)
 
     r = cmaes(rec, [20.0, 0.5], [0.0, 0.0], [360.0, 1.0], periodic=[True, False],
-              settings=CmaesSettings(sigma0=0.05, restarts=0, tolx=1e-9, tolfun=1e-12, maxevl=3000), seed=1)
+              settings=plain(sigma0=0.05, restarts=0, tolx=1e-9, tolfun=1e-12, maxevl=3000), seed=1)
     assert r.f < 1e-6 and r.x[0] == pytest.approx(355.0, abs=1e-3) and r.x[1] == pytest.approx(0.3, abs=1e-4)
     X = np.concatenate(seen)
     assert np.all((X[:, 0] >= 0.0) & (X[:, 0] < 360.0)) and np.all((X[:, 1] >= 0.0) & (X[:, 1] <= 1.0))
@@ -78,7 +83,7 @@ def test_periodic_coordinates_wrap_across_the_bound():
 
 
 def test_same_seed_same_run_whatever_the_global_generator():
-    kw = dict(settings=CmaesSettings(sigma0=0.2, restarts=2, maxevl=1500), seed=11)
+    kw = dict(settings=plain(sigma0=0.2, restarts=2, maxevl=1500), seed=11)
     a = cmaes(rastrigin, np.full(4, 2.0), np.full(4, -5.0), np.full(4, 5.0), **kw)
     np.random.seed(123)  # noqa: NPY002 (pycma's seeding of numpy's global generator is off: no effect)
     np.random.random(17)  # noqa: NPY002
@@ -91,15 +96,15 @@ def test_same_seed_same_run_whatever_the_global_generator():
 
 def test_budget_counts_x0_and_whole_generations():
     r = cmaes(rastrigin, np.full(4, 2.0), np.full(4, -5.0), np.full(4, 5.0),
-              settings=CmaesSettings(popsize=10, maxevl=95), seed=0)
+              settings=plain(popsize=10, maxevl=95), seed=0)
     assert r.status is AnnealStatus.MAXEVL and r.n_eval == 91 and r.n_generations == 9
     only_x0 = cmaes(rastrigin, np.full(4, 2.0), np.full(4, -5.0), np.full(4, 5.0),
-                    settings=CmaesSettings(popsize=10, maxevl=5), seed=0)
+                    settings=plain(popsize=10, maxevl=5), seed=0)
     assert only_x0.n_eval == 1 and only_x0.f == rastrigin(np.full(4, 2.0))[0]
 
 
 def test_resume_replays_the_history_exactly():
-    kw = dict(settings=CmaesSettings(sigma0=0.2, restarts=3, maxevl=3000), seed=4)
+    kw = dict(settings=plain(sigma0=0.2, restarts=3, maxevl=3000), seed=4)
     args = (rastrigin, np.full(4, 2.0), np.full(4, -5.0), np.full(4, 5.0))
     full = cmaes(*args, **kw)
     saved = []
@@ -182,6 +187,8 @@ def test_ctrl_c_then_resume_equals_the_uninterrupted_run(tmp_path):
     assert saved["final"] is None and "anneal_state" not in saved
     assert 1 < saved["cmaes_state"]["n_eval"] < full.n_eval
     assert saved["fingerprint"]["method"] == "cmaes"
+    aux = saved["cmaes_state"]["aux"]  # the default ranking, the augmented Lagrangian, replays these too
+    assert len(aux) == saved["cmaes_state"]["n_generations"] and len(aux[0][0]) == 3  # J, cadence, steady state
     resumed = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck, resume=True, **kw)
     assert resumed.f == full.f and resumed.n_eval == full.n_eval and resumed.status == full.status
     np.testing.assert_array_equal(resumed.x, full.x)
@@ -232,17 +239,16 @@ def test_augmented_lagrangian_ranks_by_criterion_and_constraint():
     assert resumed.f == r.f and resumed.state == r.state
 
 
-def test_lagrangian_on_the_excitation_problem_resumes_exactly(tmp_path):
+def test_penalty_ranking_on_the_excitation_problem_resumes_exactly(tmp_path):
     t = twin_targets()
-    settings = dataclasses.replace(TOY, constraints="lagrangian")
+    settings = dataclasses.replace(TOY, constraints="penalty")
     kw = dict(x0=start_point(), seed=3, free=FREE, method="cmaes", cmaes_settings=settings)
     full = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, **kw)
     ck = tmp_path / "checkpoint.json"
     part = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck,
                     stop_after_temperatures=20, **kw)
     assert part.status == "stopped"
-    aux = load_checkpoint(ck)["cmaes_state"]["aux"]
-    assert len(aux[0][0]) == 3  # criterion, cadence and steady-state constraints
+    assert load_checkpoint(ck)["cmaes_state"]["aux"] == []  # the values alone are replayed
     resumed = optimize(t, NAMED_CRITERIA["J6"], simulate_batch=toy_simulate, checkpoint_path=ck, resume=True, **kw)
     assert resumed.f == full.f and resumed.n_eval == full.n_eval
     np.testing.assert_array_equal(resumed.x, full.x)

@@ -24,8 +24,12 @@ Algorithm
 
 IPOP usually restarts from a random or the same start point; here each restart starts from the best point found
 so far (a departure: the penalties of the excitation problem confine good points to a small region around the
-EMG-timed start, see docs/optimize.md). CMA-ES uses only the ranks of the values in a generation, so the
-penalised objective (exact penalties, a large constant for failed simulations) needs no rescaling.
+EMG-timed start, see docs/optimize.md). CMA-ES uses only the ranks in a generation. By default
+(``constraints = "lagrangian"``) they are the ranks of pycma's augmented Lagrangian of the raw criterion and the
+constraint values (Atamna et al. 2016; its coefficients adapt, so that the cadence and steady-state constraints
+do not dominate the ranking as the fixed exact penalties do); with ``"penalty"`` those of the penalised objective
+itself (exact penalties, a large constant for failed simulations: no rescaling needed). The best point is the one
+of the lowest penalised objective in either case (the annealer's objective).
 
 Random numbers, determinism and checkpoints
 -------------------------------------------
@@ -41,7 +45,9 @@ References
 ----------
 Hansen N, Ostermeier A (2001) Completely derandomized self-adaptation in evolution strategies. Evol Comput
 9:159-195. Auger A, Hansen N (2005) A restart CMA evolution strategy with increasing population size. IEEE CEC
-2005, 1769-1776. Hansen N et al. pycma, https://github.com/CMA-ES/pycma (BSD-3-Clause).
+2005, 1769-1776. Atamna A, Auger A, Hansen N (2016) Augmented Lagrangian constraint handling for CMA-ES: case of a
+single linear constraint. PPSN XIV, LNCS 9921:181-191. Hansen N et al. pycma, https://github.com/CMA-ES/pycma
+(BSD-3-Clause).
 """
 
 from __future__ import annotations
@@ -86,11 +92,13 @@ class CmaesSettings:
     restart_from : {"best", "start"}
         Mean of a restart: the best point so far (default, see the module docstring), or x0 (classic IPOP with
         a fixed start, for multimodal problems with a broad basin structure such as Rastrigin's).
-    constraints : {"penalty", "lagrangian"}
-        How pycma ranks a generation: by the penalised objective itself (``penalty``), or (``lagrangian``) by
-        pycma's augmented Lagrangian ``ConstrainedFitnessAL`` of the raw criterion and the constraint values that
-        ``func`` then returns too (Atamna et al. 2016), whose coefficients adapt so that the constraints do not
-        swamp the criterion in the ranking. The best point is always the one of the lowest penalised objective.
+    constraints : {"lagrangian", "penalty"}
+        How pycma ranks a generation: (``lagrangian``, default) by pycma's augmented Lagrangian
+        ``ConstrainedFitnessAL`` of the raw criterion and the constraint values that ``func`` then returns too
+        (Atamna et al. 2016), whose coefficients adapt so that the constraints do not swamp the criterion in the
+        ranking (J6, 3000 evaluations: 2967 against 4332 with ``penalty``, docs/optimize.md); or by the penalised
+        objective itself (``penalty``, for a ``func`` that returns values only). The best point is always the one
+        of the lowest penalised objective.
     diagonal_generations : int
         Generations of a descent with a diagonal covariance matrix (pycma's ``CMA_diagonal``; sep-CMA learns the
         n variances about n times faster, at the cost of correlations); 0 = full covariance from the start.
@@ -105,7 +113,7 @@ class CmaesSettings:
     tolfun: float = 0.1
     tolx: float = 1e-4
     restart_from: str = "best"
-    constraints: str = "penalty"
+    constraints: str = "lagrangian"
     diagonal_generations: int = 0
     maxevl: int = 20_000
 
@@ -360,6 +368,8 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
                 raise ValueError("checkpoint does not replay: its generation sizes differ from this run's")
             return vals, (np.asarray(replay.aux[g], dtype=float) if lagrangian else None)
         out = func(X)
+        if lagrangian and not isinstance(out, tuple):
+            raise ValueError("constraints = 'lagrangian' needs func to return (values, criterion and constraints)")
         vals, aux = (out[0], np.asarray(out[1], dtype=float)) if lagrangian else (out, None)
         vals = np.asarray(vals, dtype=float).reshape(-1)
         session["evaluated"] += X.shape[0]
