@@ -332,8 +332,8 @@ def _targets_dir(targets, /) -> Path:
 
 def optimize(targets, /, *, out_dir, criterion: str = "J7", maxevl: int | None = None, seed: int = 0,
              workers: int | None = None, config=None, resume: bool = False,
-             progress: Callable[[Any], None] | None = None) -> OptimizeOutput:
-    """Anneal the 27 excitation parameters to track the targets (``cyclecli optimize``).
+             progress: Callable[[Any], None] | None = None, method: str | None = None) -> OptimizeOutput:
+    """Anneal (or CMA-ES) the 27 excitation parameters to track the targets (``cyclecli optimize``).
 
     Parameters
     ----------
@@ -355,18 +355,23 @@ def optimize(targets, /, *, out_dir, criterion: str = "J7", maxevl: int | None =
     resume : bool
         Continue the run whose checkpoint is in ``out_dir``.
     progress : callable, optional
-        ``progress(AnnealProgress)`` after every sweep (temperature, best J, acceptance, evaluations, ETA).
+        ``progress(AnnealProgress)`` after every sweep (temperature, best J, acceptance, evaluations, ETA), or
+        ``progress(CmaesProgress)`` after every generation with ``method="cmaes"``.
+    method : {"anneal", "cmaes"}, optional
+        Optimisation method (default: the configuration's, ``anneal``; docs/optimize.md).
 
     Returns
     -------
     OptimizeOutput
     """
     from cyclecli.io.excitations import read_excitations
+    from cyclecli.optimize.run import Method
     from cyclecli.stages.optimize import OptimizeStageConfig, ResumeMode, run_optimize
 
     stage_config = OptimizeStageConfig(criterion=criterion, config=None if config is None else str(config), seed=seed,
                                        workers=workers, maxevl=maxevl,
-                                       resume=ResumeMode.ALWAYS if resume else ResumeMode.NEVER)
+                                       resume=ResumeMode.ALWAYS if resume else ResumeMode.NEVER,
+                                       method=None if method is None else Method(method))
     done = run_optimize(_targets_dir(targets), out_dir=out_dir, config=stage_config, progress=progress)
     result, paths = done.result, done.paths
     out = Path(out_dir)
