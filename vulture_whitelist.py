@@ -54,3 +54,6 @@ _.potential_energy_end_J
 _.inseam_m
 _.saddle_height_inseam_rule_m
 _.ccw_moments_Nm
+# pycma attributes that cyclecli.optimize.cmaes sets for pycma to read: the augmented Lagrangian without loggers
+_.logger_mu_conditions
+_._al

@@ -224,7 +224,8 @@ def constrained_sphere(X):
     return f + 1e6 * np.maximum(g, 0.0) ** 2 * (1 + 1e3 * (g > 0)), np.column_stack([f, g])
 
 
-def test_augmented_lagrangian_ranks_by_criterion_and_constraint():
+def test_augmented_lagrangian_ranks_by_criterion_and_constraint(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # pycma writes outcmaes/ log files into the working directory unless told not to
     settings = CmaesSettings(sigma0=0.1, restarts=0, constraints="lagrangian", tolx=1e-9, tolfun=1e-9, maxevl=4000)
     args = (constrained_sphere, np.full(5, 0.5), np.full(5, -3.0), np.full(5, 3.0))
     r = cmaes(*args, settings=settings, seed=3)
@@ -237,6 +238,7 @@ def test_augmented_lagrangian_ranks_by_criterion_and_constraint():
     assert part.status is AnnealStatus.STOPPED
     resumed = cmaes(*args, settings=settings, seed=3, state=json.loads(json.dumps(saved[-1])))
     assert resumed.f == r.f and resumed.state == r.state
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_penalty_ranking_on_the_excitation_problem_resumes_exactly(tmp_path):

@@ -409,7 +409,7 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
 
     while status is None:
         es = _strategy(z_best, settings.sigma0, lam, box, settings, rng)
-        alf = _LagrangianFitness() if lagrangian else None
+        alf = _LagrangianFitness(n) if lagrangian else None
         f_start = st.f_best
         while True:
             if st.n_eval + lam > maxevl:
@@ -470,12 +470,25 @@ def cmaes(func: Callable, x0, lower, upper, /, *, periodic=None, settings: Cmaes
 class _LagrangianFitness:
     """pycma's ``ConstrainedFitnessAL`` fed with values computed beforehand for a whole generation."""
 
-    def __init__(self):
+    def __init__(self, n: int):
         import cma
+        from cma.constraints_handler import AugmentedLagrangian
+
+        class QuietAugmentedLagrangian(AugmentedLagrangian):
+            """pycma's AugmentedLagrangian without its loggers, which create ``outcmaes/`` in the working
+            directory when it is constructed (its ``logging`` can only be switched off after that).
+            """
+
+            def _init_(self):
+                self.logging = 0
+                super()._init_()
+                self.logger_mu_conditions = None
 
         self.table: dict = {}
         self.al = cma.ConstrainedFitnessAL(lambda z: self.table[np.asarray(z).tobytes()][0],
-                                           lambda z: list(self.table[np.asarray(z).tobytes()][1:]), archives=False)
+                                           lambda z: list(self.table[np.asarray(z).tobytes()][1:]), dimension=n,
+                                           archives=False, logging=0)
+        self.al._al = QuietAugmentedLagrangian(n)  # pycma creates it lazily in the `al` property from `_al`
 
     def update(self, es):
         self.al.update(es)
