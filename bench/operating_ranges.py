@@ -1,17 +1,18 @@
-"""Per-actuator operating range over the last simulated revolution (fibre length, passive force, tendon strain).
+"""Per-actuator operating range over the last simulated revolution (fibre length, force, tendon strain).
 
 Usage::
 
     python3 bench/operating_ranges.py [EXCITATIONS.toml] [--model MODEL.toml] [--parameter-set delp1990]
                                       [--curves simm_schutte1993] [--revolutions 4] [--kinematics-from delp1990]
 
-Simulates the excitation pattern (default: the shipped example) with the model file (default: the shipped one)
-and the chosen parameter set and curves, and prints for each right-leg actuator over the last revolution: the
-normalised fibre length ``l_M / l_o`` (min-max), the peak passive fibre force (N and F0), the tendon strain
-(min-max) and flags (``slack``: tendon slack all cycle; ``>1.5 l_o``: fibres beyond 1.5 l_o; ``stop``: fibre on
-its hard stop).
+Simulates the excitation pattern (default: the shipped example; an optimum's ``best_excitations.toml`` works
+too, with its model file) with the model file (default: the shipped one) and the chosen parameter set and
+curves, and prints for each actuator of both legs over the last revolution: the normalised fibre length
+``l_M / l_o`` (min-max), the tendon force (min-max, N and peak in F0), the peak passive fibre force (N and F0),
+the tendon strain (min-max) and flags (``slack``: tendon slack all cycle; ``>1.5 l_o``: fibres beyond 1.5 l_o;
+``stop``: fibre on its hard stop). The cadence and crank power per revolution head the table.
 
-A parameter set whose simulation fails (e.g. Table 1 on the Delp paths) can still be inspected on the motion of
+A parameter set whose simulation fails can still be inspected on the motion of
 another set: ``--kinematics-from delp1990`` simulates with that set and evaluates the requested set's fibres at
 the recorded musculotendon lengths, velocities and activations (force equilibrium with the whole MT velocity
 taken up by the fibre, :func:`cyclecli.model.musculotendon.equilibrium.equilibrium_fiber_lengths`). That is a
@@ -56,27 +57,34 @@ def operating_ranges(model, pattern, /, *, revolutions=4, kinematics_from=None):
         if not res.ok:
             raise RuntimeError(f"simulation failed ({res.status}); try --kinematics-from delp1990")
         last = res.last_revolution
-        lm = last["fiber_length_m"][:, :15]
-        note = (f"simulated; cadence per revolution {np.round(res.cadence_rpm_per_revolution, 2).tolist()} rpm")
+        lm = last["fiber_length_m"]
+        force = last["muscle_force_N"]
+        note = (f"simulated; cadence per revolution {np.round(res.cadence_rpm_per_revolution, 2).tolist()} rpm, "
+                f"mean crank power {np.round(res.mean_power_W_per_revolution, 1).tolist()} W")
     else:
         ref_model = model.replace(muscles=dataclasses.replace(t.muscles, parameter_set=ParameterSet(kinematics_from)))
         res = S.simulate(ref_model, pattern, revolutions=revolutions)
         if not res.ok:
             raise RuntimeError(f"reference simulation with {kinematics_from} failed ({res.status})")
         last = res.last_revolution
-        lmt, vmt, act = (last[k][:, :15] for k in ("mt_length_m", "mt_velocity_m_s", "activation"))
+        lmt, vmt, act = (last[k] for k in ("mt_length_m", "mt_velocity_m_s", "activation"))
         n = lmt.shape[0]
-        lm = M.equilibrium_fiber_lengths(lmt.ravel(), act.ravel(), muscle_params=np.tile(mp, (n, 1)),
+        mp2 = np.tile(np.vstack([mp, mp]), (n, 1))
+        lm = M.equilibrium_fiber_lengths(lmt.ravel(), act.ravel(), muscle_params=mp2,
                                          curve_params=curves.as_array(), vmt_m_s=vmt.ravel()).reshape(lmt.shape)
+        force = M.musculotendon_outputs(lmt.ravel(), lm.ravel(), act.ravel(), muscle_params=mp2,
+                                        curve_params=curves.as_array())["tendon_force_N"].reshape(lmt.shape)
         note = (f"quasi-static on the motion of {kinematics_from} (cadence "
                 f"{np.round(res.cadence_rpm_per_revolution, 2).tolist()} rpm)")
-    lmt = last["mt_length_m"][:, :15]
+    lmt = last["mt_length_m"]
     rows = []
-    for i, name in enumerate(MUSCLE_NAMES):
+    for k in range(2 * len(MUSCLE_NAMES)):
+        i = k % len(MUSCLE_NAMES)
+        name = MUSCLE_NAMES[i]
         f0, lo, lts, h = mp[i]
-        ln = lm[:, i] / lo
-        cosa = M.pennation_cosine(lm[:, i], thickness_m=h, curves=curves)
-        strain = (lmt[:, i] - np.maximum(lm[:, i], h / np.sin(curves.max_pennation_rad)) * cosa - lts) / lts
+        ln = lm[:, k] / lo
+        cosa = M.pennation_cosine(lm[:, k], thickness_m=h, curves=curves)
+        strain = (lmt[:, k] - np.maximum(lm[:, k], h / np.sin(curves.max_pennation_rad)) * cosa - lts) / lts
         fpe = M.passive_force_length(ln, curves=curves)
         flags = []
         if np.all(strain <= 0.0):
@@ -85,7 +93,10 @@ def operating_ranges(model, pattern, /, *, revolutions=4, kinematics_from=None):
             flags.append(">1.5 l_o")
         if ln.min() <= curves.min_fiber_length_norm * (1 + 1e-6):
             flags.append("stop")
-        rows.append({"actuator": name, "fiber_length_norm_min": ln.min(), "fiber_length_norm_max": ln.max(),
+        rows.append({"actuator": name, "leg": "right" if k < len(MUSCLE_NAMES) else "left",
+                     "fiber_length_norm_min": ln.min(), "fiber_length_norm_max": ln.max(),
+                     "force_N_min": force[:, k].min(), "force_N_max": force[:, k].max(),
+                     "force_F0_max": force[:, k].max() / f0,
                      "peak_passive_force_N": fpe.max() * f0, "peak_passive_force_F0": fpe.max(),
                      "tendon_strain_min": strain.min(), "tendon_strain_max": strain.max(), "flags": flags})
     return rows, note
@@ -114,10 +125,13 @@ def main(argv=None) -> int:
     out = sys.stdout
     out.write(f"parameter set {mt.parameter_set.value}, curves {mt.muscle_curves.value}, revolution "
               f"{args.revolutions}: {note}\n\n")
-    out.write("| actuator | l_M/l_o min-max | peak passive N (F0) | tendon strain min-max | flags |\n")
-    out.write("|---|---|---|---|---|\n")
+    out.write("| actuator | leg | l_M/l_o min-max | force N min-max (peak F0) | peak passive N (F0) | "
+              "tendon strain min-max | flags |\n")
+    out.write("|---|---|---|---|---|---|---|\n")
     for r in rows:
-        out.write(f"| {r['actuator']} | {r['fiber_length_norm_min']:.2f}-{r['fiber_length_norm_max']:.2f} | "
+        out.write(f"| {r['actuator']} | {r['leg']} | {r['fiber_length_norm_min']:.2f}-"
+                  f"{r['fiber_length_norm_max']:.2f} | {r['force_N_min']:.0f}-{r['force_N_max']:.0f} "
+                  f"({r['force_F0_max']:.2f}) | "
                   f"{r['peak_passive_force_N']:.0f} ({r['peak_passive_force_F0']:.2f}) | "
                   f"{r['tendon_strain_min']:.4f}-{r['tendon_strain_max']:.4f} | {', '.join(r['flags'])} |\n")
     return 0

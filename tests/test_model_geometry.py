@@ -127,33 +127,35 @@ def test_exact_paths_reproduce_opensim_with_the_oblique_ankle_and_sag3d_with_the
 
 
 # per actuator: largest |model (planar ankle) - OpenSim (oblique ankle)| over the reference postures, (length, MA) m
+# (the representative's "sag3d" deviation of the reference checks.json, rounded up: medial gastrocnemius 1.21 mm /
+# 2.80 mm, tibialis posterior 1.53 / 3.15 mm)
 PLANAR_ANKLE_DEVIATION_M = {
     "soleus": (2.0e-3, 2.5e-3),
     "other_plantarflexors": (3.0e-3, 5.0e-3),
-    "gastrocnemius": (2.0e-3, 2.5e-3),
+    "gastrocnemius": (2.0e-3, 3.0e-3),
     "tibialis_anterior": (3.0e-3, 5.0e-3),
 }
 
 
-def test_model_actuators_within_stated_tolerance_of_opensim_and_lumped_within_component_envelope(geometry,
-                                                                                                 reference_dir):
+def test_model_actuators_are_their_representatives_paths_within_stated_tolerance_of_opensim(geometry,
+                                                                                          reference_dir):
+    """Each actuator is its representative's gait2392 path (NH98 equivalent muscles) plus its constant offset."""
     df, q_all = _reference_rows(reference_dir)
     first = geometry.paths[0][0].name
     q = q_all[(df["muscle"] == first).to_numpy()]
     length, arm = geometry.exact_lengths_and_moment_arms(q)
     for i, (name, comps) in enumerate(zip(MUSCLE_NAMES, geometry.paths, strict=True)):
-        ref_l = np.stack([df.loc[df["muscle"] == c.name, "mt_length_m"].to_numpy() for c in comps])
-        ref_r = np.stack([df.loc[df["muscle"] == c.name, ["ma_hip_flexion_m", "ma_knee_angle_m",
-                                                          "ma_ankle_angle_m"]].to_numpy() for c in comps])
-        ref_r[..., 1] *= -1.0  # about knee_flexion
+        assert len(comps) == 1, name
+        ref_l = df.loc[df["muscle"] == comps[0].name, "mt_length_m"].to_numpy()
+        ref_r = df.loc[df["muscle"] == comps[0].name, ["ma_hip_flexion_m", "ma_knee_angle_m",
+                                                       "ma_ankle_angle_m"]].to_numpy()
+        ref_r[:, 1] *= -1.0  # about knee_flexion
         tol_l, tol_r = PLANAR_ANKLE_DEVIATION_M.get(name, (1e-8, 1e-7))
-        lo_l, hi_l = ref_l.min(axis=0), ref_l.max(axis=0)
-        lo_r, hi_r = ref_r.min(axis=0), ref_r.max(axis=0)
-        assert np.all(length[:, i] >= lo_l - tol_l) and np.all(length[:, i] <= hi_l + tol_l), name
-        assert np.all(arm[:, i] >= lo_r - tol_r) and np.all(arm[:, i] <= hi_r + tol_r), name
-        if len(comps) == 1:
-            np.testing.assert_allclose(length[:, i], ref_l[0], atol=tol_l, err_msg=name)
-            np.testing.assert_allclose(arm[:, i], ref_r[0], atol=tol_r, err_msg=name)
+        np.testing.assert_allclose(length[:, i] - geometry.path_offset_m[i], ref_l, atol=tol_l, err_msg=name)
+        np.testing.assert_allclose(arm[:, i], ref_r, atol=tol_r, err_msg=name)
+    offsets = dict(zip(MUSCLE_NAMES, geometry.path_offset_m, strict=True))
+    assert offsets.pop("vastus_lateralis") == pytest.approx(0.064)
+    assert all(v == 0.0 for v in offsets.values())
 
 
 def test_conditional_points_switch_inside_their_widened_range(geometry):

@@ -1,5 +1,6 @@
-"""Musculotendon parameter sets and curve constants as model data: NH98 Table 1, the delp1990 alternative, and
-the compiled model reading its curve constants from the data file (not from literature defaults)."""
+"""Musculotendon parameter sets and curve constants as model data: NH98 Table 1 on representative paths, the
+delp1990 comparison set, and the compiled model reading its curve constants from the data file (not from
+literature defaults)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ def _table1_rows():
 
 
 def test_default_parameter_set_is_table1_exactly():
-    """All 60 numbers of NH98 Table 1 (typed from the paper into tests/data/nh98_table1.csv)."""
+    """59 of the 60 numbers of NH98 Table 1 (typed from the paper into tests/data/nh98_table1.csv); VAS-3's tendon
+    slack length is Delp's vastus medialis value, the departure recorded in the data file (docs/model.md)."""
     rows = _table1_rows()
     assert len(rows) == 15 and sorted(r["actuator"] for r in rows) == sorted(MUSCLE_NAMES)
     ms = MuscleSet.neptune_hull_1998()
@@ -35,7 +37,10 @@ def test_default_parameter_set_is_table1_exactly():
         i = MUSCLE_NAMES.index(r["actuator"])
         assert ms.peak_isometric_force_N[i] == float(r["peak_isometric_force_N"]), r["row"]
         assert ms.optimal_fiber_length_m[i] == float(r["optimal_fiber_length_m"]), r["row"]
-        assert ms.tendon_slack_length_m[i] == float(r["tendon_slack_length_m"]), r["row"]
+        if r["row"] == "VAS-3":
+            assert ms.tendon_slack_length_m[i] == 0.126 != float(r["tendon_slack_length_m"])
+        else:
+            assert ms.tendon_slack_length_m[i] == float(r["tendon_slack_length_m"]), r["row"]
         assert np.degrees(ms.pennation_at_optimal_rad[i]) == pytest.approx(float(r["pennation_deg"]), abs=1e-12)
         n += 4
     assert n == 60
@@ -60,54 +65,45 @@ def test_delp1990_set_is_the_lumped_actuator_table_and_differs_from_table1():
     assert nh.components == delp.components  # geometry is shared
 
 
-def test_nh98_forces_delp_lengths_set_follows_its_rule():
-    """Forces and pennation read from the transcribed Table 1 CSV; lengths equal delp1990's; geometry shared."""
-    rows = _table1_rows()
-    mixed = MuscleSet.nh98_forces_delp_lengths()
-    delp = MuscleSet.delp1990()
-    nh = MuscleSet.neptune_hull_1998()
-    assert MuscleSet.from_parameter_set(ParameterSet.NH98_FORCES_DELP_LENGTHS).peak_isometric_force_N.tolist() == \
-        mixed.peak_isometric_force_N.tolist()
-    for r in rows:
-        i = MUSCLE_NAMES.index(r["actuator"])
-        assert mixed.peak_isometric_force_N[i] == float(r["peak_isometric_force_N"]), r["row"]
-        assert np.degrees(mixed.pennation_at_optimal_rad[i]) == pytest.approx(float(r["pennation_deg"]), abs=1e-12)
-    assert mixed.optimal_fiber_length_m.tolist() == delp.optimal_fiber_length_m.tolist()
-    assert mixed.tendon_slack_length_m.tolist() == delp.tendon_slack_length_m.tolist()
-    assert mixed.components == delp.components
-    # the rule makes a set distinct from both parents (24,757 N of Table 1, not Delp's 19,031 N)
-    assert mixed.peak_isometric_force_N.sum() == pytest.approx(24757.0, abs=1e-9)
-    assert delp.peak_isometric_force_N.sum() == pytest.approx(19031.0, abs=1e-6)
-    assert not np.array_equal(mixed.tendon_slack_length_m, nh.tendon_slack_length_m)
-    # lengths scale with the rider, forces and angles do not
-    s = 1.79 / 1.80
-    scaled = MuscleSet.nh98_forces_delp_lengths(geometry_scale=s)
-    np.testing.assert_allclose(scaled.tendon_slack_length_m, s * delp.tendon_slack_length_m, rtol=1e-15)
-    assert scaled.peak_isometric_force_N.tolist() == mixed.peak_isometric_force_N.tolist()
+def test_each_actuator_rides_the_delp_muscle_its_table1_row_repeats(reference_dir):
+    """Equivalent muscles the paper's way (NH98 Methods): one Delp (1990) muscle's line of action per actuator.
+    For every row but VAS-1 and VAS-3 the representative's Delp optimal fibre length, pennation and (SIMM leg or
+    gait2392) tendon slack length equal the transcribed Table 1 row; VAS-1/VAS-3 carry a path offset instead."""
+    ref = json.loads((reference_dir / "geometry" / "delp_sagittal_right_leg.json").read_text())
+    delp = {r["muscle"]: r for r in ref["supplementary_not_verified"]["simm_leg_model_muscles"]
+            ["parameter_comparison"]}
+    delp["semimem_r"] = dict(delp["semimem_r"], Lopt_simm_leg=0.080, Lts_simm_leg=0.359)  # SIMM 4.0 swap
     rec = json.loads(DEFAULT_DATA_FILE.read_text())
-    entry = rec["parameter_sets"]["nh98_forces_delp_lengths"]
-    assert "Table 1" in entry["source"] and "delp1990" in entry["source"]
-    for r in rows:
-        assert entry["muscles"][r["actuator"]]["table1_row"] == r["row"]
+    acts = {a["name"]: a for a in rec["actuators"]}
+    for r in _table1_rows():
+        a = acts[r["actuator"]]
+        rep = delp[a["representative"]]
+        assert a["representative"] in a["components"] and a["representative_reason"], r["row"]
+        assert float(r["optimal_fiber_length_m"]) == pytest.approx(rep["Lopt_simm_leg"], abs=3e-3), r["row"]
+        assert float(r["pennation_deg"]) == pytest.approx(rep["penn_deg_simm_leg"], abs=2.0), r["row"]
+        lts = float(r["tendon_slack_length_m"])
+        if r["row"] == "VAS-1":
+            # the offset is the difference between Table 1's and Delp's slack length: the same tendon on a path
+            # extended in its femur-fixed first segment (proximal origin)
+            assert a["path_offset_m"] == pytest.approx(lts - rep["Lts_simm_leg"], abs=1e-12), r["row"]
+            assert a["path_offset_m"] > 0.06
+        elif r["row"] == "VAS-3":  # the one Table 1 number not in force: Delp's slack length instead
+            entry = rec["parameter_sets"]["neptune_hull_1998"]["muscles"][r["actuator"]]
+            assert a["path_offset_m"] == 0.0 and entry["departure"]["table1_value"] == lts
+            assert entry["departure"]["key"] == "tendon_slack_length_m"
+            assert entry["tendon_slack_length_m"] == rep["Lts_simm_leg"] == 0.126
+        elif r["row"] == "Psoas":
+            assert a["path_offset_m"] == 0.0 and rep["Lts_simm_leg"] < lts < rep["Lts_gait2392"]
+        elif r["row"] == "VAS-2":  # 0.157 m (Delp VL's) on vastus intermedius (0.136 m): fits, no offset
+            assert a["path_offset_m"] == 0.0 and lts - rep["Lts_simm_leg"] == pytest.approx(0.021, abs=1e-9)
+        else:
+            assert a["path_offset_m"] == 0.0, r["row"]
+            assert lts in (pytest.approx(rep["Lts_simm_leg"], abs=1e-9), pytest.approx(rep["Lts_gait2392"],
+                                                                                          abs=1e-9)), r["row"]
 
 
-def test_nh98_forces_delp_lengths_pedals_the_example_with_more_power():
-    """Selectable in the model; on the shipped example (tuned for delp1990) the stronger set (24,757 vs 19,031 N,
-    same lengths) pedals and delivers more crank power from the same excitations."""
-    from cyclecli.io.excitations import read_excitations
-    from cyclecli.model import simulate as S
-
-    base = load_model()
-    pat = read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml")
-    res = {}
-    for ps in (ParameterSet.DELP1990, ParameterSet.NH98_FORCES_DELP_LENGTHS):
-        m = base.replace(muscles=dataclasses.replace(base.tables.muscles, parameter_set=ps))
-        res[ps] = S.simulate(m, pat, revolutions=2)
-        assert res[ps].ok, ps
-    delp, mixed = res[ParameterSet.DELP1990], res[ParameterSet.NH98_FORCES_DELP_LENGTHS]
-    assert mixed.mean_power_W_per_revolution[-1] > 1.1 * delp.mean_power_W_per_revolution[-1]
-    # the surplus over the brake accelerates the flywheel
-    assert np.diff(mixed.cadence_rpm_per_revolution)[0] > np.diff(delp.cadence_rpm_per_revolution)[0] + 0.1
+def test_shipped_model_rides_table1():
+    assert load_model().tables.muscles.parameter_set is ParameterSet.NEPTUNE_HULL_1998
 
 
 def test_shipped_parameter_sets_are_what_the_builder_writes():
@@ -208,11 +204,10 @@ def test_bad_parameter_and_curve_records_are_one_line_errors(tmp_path):
     p = _modified_data(tmp_path, lambda r: r["parameter_sets"]["neptune_hull_1998"]["muscles"].pop("soleus"))
     with pytest.raises(UserInputError, match=r"parameter_sets\.neptune_hull_1998\.muscles\.soleus"):
         MuscleSet.neptune_hull_1998(path=p)
-    MuscleSet.delp1990(path=p)  # the other tables are intact
-    MuscleSet.nh98_forces_delp_lengths(path=p)
-    p = _modified_data(tmp_path, lambda r: r["parameter_sets"].pop("nh98_forces_delp_lengths"))
-    with pytest.raises(UserInputError, match=r"parameter_sets\.nh98_forces_delp_lengths"):
-        MuscleSet.nh98_forces_delp_lengths(path=p)
+    MuscleSet.delp1990(path=p)  # the other table is intact
+    p = _modified_data(tmp_path, lambda r: r["parameter_sets"].pop("delp1990"))
+    with pytest.raises(UserInputError, match=r"parameter_sets\.delp1990"):
+        MuscleSet.delp1990(path=p)
     p = _modified_data(tmp_path, lambda r: r["curves"]["simm_schutte1993"].update(active_fl_knots={"x": [1, 0],
                                                                                                    "y": [0, 1]}))
     with pytest.raises(UserInputError, match="curves"):
@@ -246,3 +241,53 @@ def test_muscle_tables_are_defined_once():
                 calls.append(path.relative_to(root).as_posix())
     assert found == {name: [where] for name, where in single.items()}
     assert calls == []  # the model's curve vector is built in musculotendon/data.py only
+
+
+def test_example_pattern_keeps_every_fibre_within_half_to_1_6_optimal_length():
+    """Table 1 on the representatives' paths (the shipped model) pedals the shipped example with every fibre of
+    both legs within 0.5-1.6 l_o over the 4th revolution (the mean paths put the adductor magnus on its stop and
+    VAS-3 at up to 1.9 l_o), except two actuators whose Table 1 lengths are exactly Delp's own on Delp's own path:
+    the gastrocnemius (medial gastrocnemius, 0.045 / 0.408 m) reaches its fibre stop (0.44 l_o) with a slack
+    tendon when the knee is flexed and the ankle plantarflexed, and the iliacus (0.100 / 0.090 m) shortens to
+    0.47 l_o at top dead centre (hip flexed ~104 deg); both are held to their stop and 1.6 (docs/muscle-model.md
+    1.1; why the upstroke flexors work so short is issue 21 item 4)."""
+    from cyclecli.io.excitations import read_excitations
+    from cyclecli.model import simulate as S
+
+    model = load_model()
+    ms = MuscleSet.from_parameter_set(model.tables.muscles.parameter_set,
+                                      geometry_scale=model.tables.rider.geometry_scale, path=model.muscle_file)
+    res = S.simulate(model, read_excitations(DEFAULT_MODEL_FILE.parent / "example_excitations.toml"))
+    assert res.ok
+    ln = res.last_revolution["fiber_length_m"] / np.tile(ms.optimal_fiber_length_m, 2)
+    assert ln.shape[1] == 2 * len(MUSCLE_NAMES)
+    stop = load_hill_curves(model.muscle_file, curve_set=model.tables.muscles.muscle_curves).min_fiber_length_norm
+    lower = {name: (stop * (1 - 1e-6) if name in ("gastrocnemius", "iliacus") else 0.5) for name in MUSCLE_NAMES}
+    worst = {MUSCLE_NAMES[k % 15]: (round(ln[:, k].min(), 3), round(ln[:, k].max(), 3)) for k in range(30)
+             if not lower[MUSCLE_NAMES[k % 15]] <= ln[:, k].min() <= ln[:, k].max() <= 1.6}
+    assert not worst, worst
+
+
+def test_torque_angle_check_recovers_a_single_muscles_own_force():
+    """bench/equivalent_muscles.py (NH98's rule: the equivalent muscle's force scaled until its torque-angle curves
+    match the summed curves of the muscles it stands for). Where an actuator stands for one muscle with Table 1's
+    lengths equal to Delp's, the curves differ by the force ratio alone, so the rule gives back Delp's force
+    exactly; where it stands for several, the difference is a real one."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(
+        "equivalent_muscles", Path(__file__).resolve().parents[1] / "bench" / "equivalent_muscles.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    rows = mod.torque_angle_check(n_points=9)
+    rule = {r["actuator"]: r for r in rows}
+    delp = {a["name"]: a for a in json.loads(DEFAULT_DATA_FILE.read_text())["actuators"]}
+    for name in ("iliacus", "biceps_femoris_long", "soleus", "biceps_femoris_short", "rectus_femoris",
+                 "tibialis_anterior"):
+        assert rule[name]["rule_F0_N"] == pytest.approx(delp[name]["peak_isometric_force_N"], rel=1e-9), name
+    for r in rows:
+        if r["actuator"] in ("iliacus", "soleus", "tibialis_anterior"):  # Table 1 stronger than Delp: torque larger
+            assert abs(r["peak_actuator_Nm"]) > abs(r["peak_sum_Nm"]) and r["rms_Nm"] > 0.0
+    assert rule["other_plantarflexors"]["components"] == 5

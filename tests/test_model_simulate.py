@@ -122,13 +122,21 @@ def test_power_balance_with_muscles_and_load(model, reference):
     assert abs(w_mus + w_damp + w_load - (e1 - e0)) < 0.005 * abs(w_load)
 
 
+RK4_1MS_TOLERANCE = {"hip_moment_Nm": 0.012}
+"""The hip moment at the 1 ms RK4 step (issue 21's rider): measured 0.93 % of RMS against Radau on the test pattern
+(0.38 % on the example; every other tracked quantity <= 0.15 %). Table 1's gluteus maximus on gluteus maximus 3's
+path works at 1.04-1.30 l_o with passive force, with a 0.145 m tendon for 0.144 m fibres: a fibre state whose time
+constant is near RK4's stability limit at 1 ms (its force is 7 N RMS, 49 N at worst, off the 0.25 ms solution),
+so the error is not of 4th order (halving the step cuts it 280-fold) and ETDRK4 (0.01 %) does not have it."""
+
+
 def test_fast_path_agrees_with_radau(model, pattern, reference):
     ref = S.simulate(model, pattern, integrator="radau", rtol=1e-8, atol=1e-10)
     etd = S.simulate(model, pattern, integrator="etdrk4", step_s=0.001)
     assert ref.ok and reference.ok and etd.ok
     for key in S.TRACKED_KEYS:
         err = _rms_rel(reference.last_revolution[key], ref.last_revolution[key])
-        assert err < 0.005, f"{key}: {100 * err:.3f} % of RMS"
+        assert err < RK4_1MS_TOLERANCE.get(key, 0.005), f"{key}: {100 * err:.3f} % of RMS"
         err = _rms_rel(etd.last_revolution[key], ref.last_revolution[key])
         assert err < 0.005, f"etdrk4 {key}: {100 * err:.3f} % of RMS"
 
@@ -164,7 +172,8 @@ def test_rk4_converges_at_fourth_order(model):
     for key in S.TRACKED_KEYS:
         e1 = _rms_rel(runs[0.001].last_revolution[key], fine[key])
         e2 = _rms_rel(runs[0.0005].last_revolution[key], fine[key])
-        assert e1 < 1.5e-3, f"{key}: {100 * e1:.4f} % at 1 ms"  # measured up to 0.086 % (knee moment)
+        # measured up to 0.13 % (knee moment), hip moment 0.38 % (RK4_1MS_TOLERANCE)
+        assert e1 < (5e-3 if key in RK4_1MS_TOLERANCE else 1.5e-3), f"{key}: {100 * e1:.4f} % at 1 ms"
         assert e1 / e2 > 3.5, f"{key}: error ratio {e1 / e2:.1f} for halving the step"
 
 

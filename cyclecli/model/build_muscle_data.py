@@ -13,25 +13,33 @@ What it writes
 * ``attribution``: gait2392 / Delp et al. (1990), opensim-models (Apache-2.0), and the SIMM leg-model file the
   musculotendon parameters come from.
 * ``skeleton``: the joint offsets and the knee translation knots of the gait2392 right leg.
-* ``paths``: the gait2392 path points (OpenSim records: fixed, conditional, moving) of the 25 muscles lumped into
-  the 15 Neptune & Hull (1998) actuators.
-* ``actuators``: the 15 actuators in the model team's order with group, components, force weights and lumped
-  parameters: Delp (1990) SIMM leg-model values (semimembranosus Lopt/Lts un-swapped as in gait2392), peak forces
-  summed, optimal fibre length, tendon slack length and pennation force-weighted.
-* ``parameter_sets``: ``neptune_hull_1998`` = NH98 Table 1 (:data:`NH98_TABLE1`, the default),
-  ``delp1990`` = the lumped Delp values above, and ``nh98_forces_delp_lengths`` = Table 1 peak forces and
-  pennation with the delp1990 optimal fibre and tendon slack lengths (the lengths fit our gait2392 paths, the
-  forces are the paper's strengths), all per actuator (pennation in degrees).
+* ``paths``: the gait2392 path points (OpenSim records: fixed, conditional, moving) of the 25 muscles the 15
+  Neptune & Hull (1998) actuators stand for (the representatives' paths and the others', which the torque-angle
+  check ``bench/equivalent_muscles.py`` sums).
+* ``actuators``: the 15 actuators in the model team's order with group, the components they stand for, force
+  weights, the lumped Delp (1990) parameters (SIMM leg-model values, semimembranosus Lopt/Lts un-swapped as in
+  gait2392; peak forces summed, optimal fibre length, tendon slack length and pennation force-weighted), and the
+  representative (:data:`REPRESENTATIVES`), its reason, and a constant path offset (:data:`PATH_OFFSETS_M`).
+* ``parameter_sets``: ``neptune_hull_1998`` = NH98 Table 1 (:data:`NH98_TABLE1`, the default) and ``delp1990`` =
+  the lumped Delp values above (for comparison: Delp's summed strengths; their force-weighted lengths were made
+  for the force-weighted mean paths this file no longer carries), per actuator (pennation in degrees).
 * ``curves``: common constants, the SIMM (Schutte 1993) splines and the Thelen (2003) constants.
 * ``polynomials``: per actuator, exponents and coefficients of the hot-path polynomial ``L(q)`` in the joint
   coordinates it crosses, with the fit range and the achieved maximum errors.
 
-Lumped actuators
-----------------
-A lumped actuator's path is the force-weighted mean of its components' paths: ``L = sum_i w_i L_i`` and hence
-``r = sum_i w_i r_i`` with ``w_i = F0_i / sum F0``. This is the equivalent line of action for components sharing
-one excitation and equal normalised force: the lumped force ``F = sum F_i`` then produces the summed joint torque
-``sum F_i r_i`` exactly. It lies inside the envelope of the components by construction.
+Equivalent actuators
+--------------------
+NH98 (Methods) lumped muscles into equivalent actuators the SIMM way: "the isometric force in each equivalent
+muscle was adjusted so that the torque-angle curve matched the summed torque-angle curves of the lumped
+muscles". An equivalent actuator is therefore one muscle's line of action with an adjusted force. Every Table 1
+row but the vasti repeats one Delp (1990) muscle's optimal fibre length, tendon slack length and pennation; that
+muscle is the representative (:data:`REPRESENTATIVES`) and its path is the actuator's path. VAS-1 and VAS-3 fit no
+Delp vastus path (their Lopt + Lts are 0.308 and 0.168 m). VAS-1's line of action is the vastus lateralis path
+with a proximal origin, a constant length offset in its femur-fixed first segment (:data:`PATH_OFFSETS_M`);
+VAS-3 takes Delp's vastus medialis slack length instead of Table 1's (:data:`TABLE1_DEPARTURES`, the one Table 1
+number not in force; docs/muscle-model.md). ``bench/equivalent_muscles.py`` checks the rule:
+each actuator's isometric torque-angle curves against the summed curves of its components. (Until issue 21 the
+path was the force-weighted mean of the components' paths; those polynomials are gone.)
 
 Polynomial fit
 --------------
@@ -63,6 +71,14 @@ from pathlib import Path
 import numpy as np
 
 from cyclecli.conventions import MUSCLE_GROUPS, MUSCLE_NAMES
+from cyclecli.model.muscle_definitions import (
+    ACTUATOR_COMPONENTS,
+    NH98_TABLE1,
+    PATH_OFFSETS_M,
+    REPRESENTATIVES,
+    TABLE1_ATTRIBUTION,
+    TABLE1_DEPARTURES,
+)
 from cyclecli.model.musclegeometry import POLYNOMIAL_ORIGIN_RAD, skeleton_from_record
 from cyclecli.model.paths import (
     CONDITIONAL_TOLERANCE_RAD,
@@ -93,101 +109,38 @@ LAWSON_ITERATIONS = 40
 LAWSON_SCREEN = 2.5
 """Lawson refinement is tried only when the plain least-squares score is within this factor of acceptable."""
 
-ACTUATOR_COMPONENTS = {
-    "iliacus": ("iliacus_r",),
-    "psoas": ("psoas_r",),
-    "gluteus_maximus": ("glut_max1_r", "glut_max2_r", "glut_max3_r"),
-    "adductor_magnus": ("add_mag1_r", "add_mag2_r", "add_mag3_r"),
-    "vastus_medialis": ("vas_med_r",),
-    "vastus_intermedius": ("vas_int_r",),
-    "vastus_lateralis": ("vas_lat_r",),
-    "medial_hamstrings": ("semimem_r", "semiten_r"),
-    "biceps_femoris_long": ("bifemlh_r",),
-    "soleus": ("soleus_r",),
-    "other_plantarflexors": ("tib_post_r", "flex_dig_r", "flex_hal_r", "per_brev_r", "per_long_r"),
-    "biceps_femoris_short": ("bifemsh_r",),
-    "gastrocnemius": ("med_gas_r", "lat_gas_r"),
-    "rectus_femoris": ("rect_fem_r",),
-    "tibialis_anterior": ("tib_ant_r",),
-}
-"""gait2392 muscles lumped into each actuator of :data:`cyclecli.conventions.MUSCLE_NAMES` (its group:
-:data:`cyclecli.conventions.MUSCLE_GROUPS`)."""
-
-
-NH98_TABLE1 = {
-    # actuator: (Table 1 row, peak isometric force N, optimal fibre length m, tendon slack length m, pennation deg)
-    "biceps_femoris_short": ("BF-short", 502.0, 0.173, 0.100, 23.0),
-    "gastrocnemius": ("GAS", 2225.0, 0.045, 0.408, 17.0),
-    "adductor_magnus": ("Adductor Magnus", 1250.0, 0.131, 0.260, 5.0),
-    "gluteus_maximus": ("Gluteus Maximus", 1250.0, 0.144, 0.145, 5.0),
-    "medial_hamstrings": ("Medial Hamstrings", 1698.0, 0.080, 0.359, 15.0),
-    "biceps_femoris_long": ("Biceps Femoris Long", 896.0, 0.109, 0.341, 0.0),
-    "iliacus": ("Iliacus", 788.0, 0.100, 0.090, 7.0),
-    "psoas": ("Psoas", 625.0, 0.104, 0.130, 8.0),
-    "rectus_femoris": ("RF", 974.0, 0.084, 0.346, 5.0),
-    "soleus": ("Soleus", 3549.0, 0.030, 0.268, 25.0),
-    "other_plantarflexors": ("Other Plantarflexors", 3250.0, 0.031, 0.310, 12.0),
-    "tibialis_anterior": ("TA", 1375.0, 0.098, 0.223, 5.0),
-    # VAS-1/2/3: NH98 give no order. Mapped by the order of the Delp (1990) tendon slack lengths (VM 0.126 <
-    # VI 0.136 < VL 0.157 m), which minimises the squared slack-length change; the alternative that keeps VL's
-    # exact 0.157 m (VAS-2 -> VL, VAS-1 -> VI, VAS-3 -> VM) is discussed in docs/muscle-model.md.
-    "vastus_lateralis": ("VAS-1", 2125.0, 0.087, 0.221, 3.0),
-    "vastus_intermedius": ("VAS-2", 2125.0, 0.087, 0.157, 3.0),
-    "vastus_medialis": ("VAS-3", 2125.0, 0.087, 0.081, 3.0),
-}
-"""Neptune & Hull (1998) Table 1 ("Musculotendon actuator parameters per leg"), typed from the paper, mapped to
-our actuators (the paper's row name first)."""
-
-
-TABLE1_ATTRIBUTION = ("parameter_sets.neptune_hull_1998 (the default) is Table 1 of Neptune & Hull (1998); the "
-                      "Delp (1990) values lumped into the 15 actuators (the actuators table) are kept as "
-                      "parameter_sets.delp1990; parameter_sets.nh98_forces_delp_lengths takes the Table 1 peak "
-                      "forces and pennation with the delp1990 fibre and tendon slack lengths. Paths, and the force "
-                      "weights of lumped paths, are Delp's for all three.")
-"""Attribution of the parameter tables (``attribution.table1`` of the data file)."""
-
-
 def parameter_sets_record(actuators: list, /) -> dict:
-    """The parameter tables of the data file.
-
-    NH98 Table 1 (default), the lumped Delp (1990) values, and NH98 forces/pennation with Delp lengths
-    (``nh98_forces_delp_lengths``).
-    """
+    """The parameter tables of the data file: NH98 Table 1 (default) and the lumped Delp (1990) values."""
     nh = {}
     for name in MUSCLE_NAMES:
         row, f0, lo, lts, pen = NH98_TABLE1[name]
         nh[name] = {"table1_row": row, "peak_isometric_force_N": f0, "optimal_fiber_length_m": lo,
                     "tendon_slack_length_m": lts, "pennation_at_optimal_deg": pen}
+        if name in TABLE1_DEPARTURES:
+            key, value, reason = TABLE1_DEPARTURES[name]
+            nh[name][key] = value
+            nh[name]["departure"] = {"key": key, "table1_value": {"tendon_slack_length_m": lts}[key],
+                                     "reason": reason}
     delp = {a["name"]: {"peak_isometric_force_N": a["peak_isometric_force_N"],
                         "optimal_fiber_length_m": a["optimal_fiber_length_m"],
                         "tendon_slack_length_m": a["tendon_slack_length_m"],
                         "pennation_at_optimal_deg": float(np.degrees(a["pennation_at_optimal_rad"]))}
             for a in actuators}
-    mixed = {name: {"table1_row": nh[name]["table1_row"],
-                    "peak_isometric_force_N": nh[name]["peak_isometric_force_N"],
-                    "optimal_fiber_length_m": delp[name]["optimal_fiber_length_m"],
-                    "tendon_slack_length_m": delp[name]["tendon_slack_length_m"],
-                    "pennation_at_optimal_deg": nh[name]["pennation_at_optimal_deg"]}
-             for name in MUSCLE_NAMES}
     return {
         "default": "neptune_hull_1998",
         "neptune_hull_1998": {
             "source": "Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341, Table 1 (per leg), typed from the "
-                      "paper; VAS-1/2/3 -> vastus lateralis/intermedius/medialis by the order of the Delp (1990) "
-                      "tendon slack lengths (the paper gives no order).",
+                      "paper; 59 of its 60 numbers (VAS-3's tendon slack length is Delp's: muscles.*.departure); "
+                      "each actuator on its representative's path (actuators.*.representative); VAS-1/2/3 -> "
+                      "vastus lateralis/intermedius/medialis by the order of the Delp (1990) tendon slack lengths "
+                      "(the paper gives no order), VAS-1 with the path offset of actuators.*.path_offset_m.",
             "muscles": nh},
         "delp1990": {
             "source": "Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767 (SIMM leg_r.msl values, "
                       "semimembranosus Lopt/Lts as gait2392), lumped into the 15 NH98 actuators: forces summed, "
-                      "lengths and pennation force-weighted.",
+                      "lengths and pennation force-weighted. For comparison only: the lengths were made for the "
+                      "force-weighted mean paths, and the actuators now ride their representatives' paths.",
             "muscles": delp},
-        "nh98_forces_delp_lengths": {
-            "source": "Rule: peak isometric force and pennation of Neptune RR, Hull ML (1998) J Biomech Eng "
-                      "120:334-341, Table 1 (as parameter_sets.neptune_hull_1998); optimal fibre length and "
-                      "tendon slack length of parameter_sets.delp1990 (Delp et al. 1990, lumped), because the "
-                      "lengths must fit the paths, which are gait2392's (Delp lineage), not NH98's SIMM paths. "
-                      "The VAS-1/2/3 mapping does not matter here (equal force and pennation).",
-            "muscles": mixed},
     }
 
 
@@ -292,6 +245,10 @@ def actuator_records(params: dict, /) -> list:
             "optimal_fiber_length_m": wmean("optimal_fiber_length_m"),
             "tendon_slack_length_m": wmean("tendon_slack_length_m"),
             "pennation_at_optimal_rad": float(np.deg2rad(wmean("pennation_at_optimal_deg"))),
+            "representative": REPRESENTATIVES[name][0],
+            "representative_reason": REPRESENTATIVES[name][1],
+            "path_offset_m": PATH_OFFSETS_M.get(name, (0.0, "none"))[0],
+            "path_offset_reason": PATH_OFFSETS_M.get(name, (0.0, "none: the representative's path as it is"))[1],
         })
     return out
 
@@ -456,8 +413,34 @@ def fit_polynomial(length_fn, crossed, /, *, extra_rad=None, length_tolerance_m=
     return best
 
 
-def build(reference_path, /) -> dict:
-    """Build the package muscle-data record from the reference JSON (see the module docstring)."""
+def _reusable_polynomial(previous, name, rep, offset, tolerances):
+    """The polynomial record of ``previous`` (an earlier data file) if it was fitted to exactly this function.
+
+    That is: the same single representative path, no offset, the same fit range, origin and tolerances (the fit
+    is deterministic, so a refit would give the same record). ``None`` otherwise.
+    """
+    if previous is None:
+        return None
+    acts = {a["name"]: a for a in previous.get("actuators", [])}
+    old = acts.get(name)
+    poly = previous.get("polynomials", {}).get(name)
+    if old is None or poly is None or offset != 0.0:
+        return None
+    same_path = old.get("representative", rep) == rep and (old.get("components") == [rep]
+                                                          or "representative" in old)
+    same_fit = (previous.get("fit_range_deg") == {k: list(v) for k, v in FIT_RANGE_DEG.items()}
+                and previous.get("polynomial_origin_rad") == list(POLYNOMIAL_ORIGIN_RAD)
+                and poly.get("tolerance_m") == {"length": tolerances[0], "moment_arm": tolerances[1]}
+                and old.get("path_offset_m", 0.0) == 0.0)
+    return dict(poly) if same_path and same_fit else None
+
+
+def build(reference_path, /, *, previous=None) -> dict:
+    """Build the package muscle-data record from the reference JSON (see the module docstring).
+
+    ``previous``: an earlier data file's record whose polynomials are reused where they were fitted to the same
+    function (:func:`_reusable_polynomial`; the rectus femoris fit alone takes tens of minutes).
+    """
     reference_path = Path(reference_path)
     raw = reference_path.read_bytes()
     reference = json.loads(raw)
@@ -470,19 +453,20 @@ def build(reference_path, /) -> dict:
     skeleton = skeleton_from_record(skel)
     polys = {}
     for act in actuators:
-        comp_paths = [MusclePath(c, tuple(path_point_from_opensim(p) for p in paths[c])) for c in act["components"]]
-        crossed = tuple(sorted(set().union(*[p.coordinates_crossed for p in comp_paths])))
+        rep = act["representative"]
+        comp_paths = [MusclePath(rep, tuple(path_point_from_opensim(p) for p in paths[rep]))]
+        crossed = tuple(sorted(comp_paths[0].coordinates_crossed))
 
-        def length_fn(q, comp_paths=comp_paths, weights=act["weights"]):
-            total_l = 0.0
-            total_r = 0.0
-            for path, w in zip(comp_paths, weights, strict=True):
-                ln, r = path_length_and_moment_arms(path, skeleton, q)
-                total_l = total_l + w * ln
-                total_r = total_r + w * r
-            return total_l, total_r
+        def length_fn(q, path=comp_paths[0], offset=act["path_offset_m"]):
+            ln, r = path_length_and_moment_arms(path, skeleton, q)
+            return ln + offset, r
 
         tol_l, tol_r = TOLERANCE_OVERRIDES_M.get(act["name"], (LENGTH_TOLERANCE_M, MOMENT_ARM_TOLERANCE_M))
+        rec = _reusable_polynomial(previous, act["name"], rep, act["path_offset_m"], (tol_l, tol_r))
+        if rec is not None:
+            polys[act["name"]] = rec
+            logger.info("%s: polynomial reused from the previous file (same path and fit)", act["name"])
+            continue
         rec = fit_polynomial(length_fn, crossed, extra_rad=switch_abscissae(comp_paths), length_tolerance_m=tol_l,
                              moment_arm_tolerance_m=tol_r)
         rec["tolerance_m"] = {"length": tol_l, "moment_arm": tol_r}
@@ -522,14 +506,25 @@ def build(reference_path, /) -> dict:
 
 
 def update_tables(record: dict, /) -> dict:
-    """Refresh the parameter sets, curves and attribution of an existing record without refitting the paths."""
+    """Refresh the parameter sets, curves, attribution and the actuators' reasons of an existing record (no refit).
+
+    The representatives and path offsets, which the polynomials were fitted to, must be unchanged.
+    """
     out = dict(record)
     out["attribution"] = dict(record["attribution"])
     out["attribution"].pop("substitution", None)
     out["attribution"]["table1"] = TABLE1_ATTRIBUTION
     keys = list(record)
     tail = {k: out.pop(k) for k in keys[keys.index("actuators") + 1:] if k not in ("parameter_sets", "curves")}
-    out["parameter_sets"] = parameter_sets_record(record["actuators"])
+    acts = []
+    for a in record["actuators"]:
+        rep, reason = REPRESENTATIVES[a["name"]]
+        offset, offset_reason = PATH_OFFSETS_M.get(a["name"], (0.0, "none: the representative's path as it is"))
+        if a.get("representative") != rep or a.get("path_offset_m") != offset:
+            raise ValueError(f"{a['name']}: representative or path offset changed; rebuild (no --update-tables)")
+        acts.append(dict(a, representative_reason=reason, path_offset_reason=offset_reason))
+    out["actuators"] = acts
+    out["parameter_sets"] = parameter_sets_record(acts)
     out["curves"] = curves_record()
     out.update(tail)
     return out
@@ -545,12 +540,15 @@ def main(argv=None) -> int:
     parser.add_argument("--update-tables", action="store_true",
                         help="treat REFERENCE as an existing package JSON and refresh only its parameter sets, "
                              "curves and attribution (no refit)")
+    parser.add_argument("--reuse", type=Path, default=None, metavar="JSON",
+                        help="an earlier data file whose polynomials are reused where fitted to the same function")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.update_tables:
         record = update_tables(json.loads(Path(args.reference).read_text(encoding="utf-8")))
     else:
-        record = build(args.reference)
+        previous = None if args.reuse is None else json.loads(args.reuse.read_text(encoding="utf-8"))
+        record = build(args.reference, previous=previous)
     write_text_atomic(args.out, json.dumps(record, indent=1) + "\n")
     logger.info("wrote %s", args.out)
     return 0

@@ -169,8 +169,8 @@ class ActivationTable:
 class MusclesTable:
     """Where the musculotendon data live, and which of its parameter tables and curves the model uses.
 
-    ``parameter_set``: ``neptune_hull_1998`` (NH98 Table 1, the default), ``delp1990`` (Delp et al. 1990
-    lumped) or ``nh98_forces_delp_lengths`` (Table 1 forces and pennation, delp1990 lengths); ``muscle_curves``:
+    ``parameter_set``: ``neptune_hull_1998`` (NH98 Table 1, the default) or ``delp1990`` (Delp et al. 1990
+    lumped, for comparison); ``muscle_curves``:
     ``simm_schutte1993`` (SIMM's splines as in OpenSim's Schutte1993 muscle, the default) or ``thelen2003``.
     Curve constants (v_max, force-velocity, damping, knots) come from the data file.
     """

@@ -71,9 +71,13 @@ class MuscleGeometry:
     max_moment_arm_error_m : ndarray, shape (15, 3)
         Same for the moment arms.
     paths : tuple of tuple of MusclePath
-        Exact gait2392 paths of each actuator's components.
+        Exact gait2392 path of each actuator's representative muscle (one per actuator: the equivalent muscle's
+        line of action, NH98 Methods; ``actuators.*.representative`` of the data file).
     weights : tuple of ndarray
-        Force weights of the components (sum to 1).
+        Weights of the paths in ``paths`` (1: one representative each).
+    path_offset_m : ndarray, shape (15,)
+        Constant length added to the representative's path (unscaled leg): the VAS-1 insertion at the tibial
+        tuberosity, the VAS-3 distal origin (``actuators.*.path_offset_m``); 0 elsewhere.
     skeleton : LegSkeleton
         Joint geometry the exact paths live in.
     source : pathlib.Path
@@ -89,6 +93,7 @@ class MuscleGeometry:
     max_moment_arm_error_m: np.ndarray
     paths: tuple
     weights: tuple
+    path_offset_m: np.ndarray
     skeleton: LegSkeleton
     source: Path
 
@@ -117,7 +122,7 @@ class MuscleGeometry:
         return length, arm
 
     def exact_lengths_and_moment_arms(self, q, /, *, scale=1.0, **path_options):
-        """Exact (path-evaluated) lengths and moment arms, force-weighted over each actuator's components.
+        """Exact (path-evaluated) lengths and moment arms of the actuators (representative path + offset).
 
         Parameters
         ----------
@@ -141,6 +146,7 @@ class MuscleGeometry:
                 ln, r = path_length_and_moment_arms(path, self.skeleton, q, scale=scale, **path_options)
                 length[:, i] += wk * ln
                 arm[:, i] += wk * r
+            length[:, i] += scale * self.path_offset_m[i]
         return length, arm
 
 
@@ -234,23 +240,25 @@ def load_muscle_geometry(path=None) -> MuscleGeometry:
     fit_range_rad = np.deg2rad([require_key(fit_range, n, path=path, where="fit_range_deg") for n in COORDINATES])
     skeleton = skeleton_from_record(require_key(rec, "skeleton", path=path, where=""))
     records = require_key(rec, "paths", path=path, where="")
-    paths, weights = [], []
-    for a in acts:
-        comps = []
-        for cname in a["components"]:
-            pts = require_key(records, cname, path=path, where="paths")
-            try:
-                comps.append(MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts)))
-            except (KeyError, ValueError) as exc:
-                raise UserInputError(f"malformed path point: {exc}", path=path, key=f"paths.{cname}") from None
-        paths.append(tuple(comps))
-        weights.append(readonly_array(a["weights"]))
+    paths, weights, offsets = [], [], []
+    for k, a in enumerate(acts):
+        cname = require_key(a, "representative", path=path, where=f"actuators.{k}")
+        pts = require_key(records, cname, path=path, where="paths")
+        try:
+            paths.append((MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts)),))
+        except (KeyError, ValueError) as exc:
+            raise UserInputError(f"malformed path point: {exc}", path=path, key=f"paths.{cname}") from None
+        weights.append(readonly_array([1.0]))
+        offsets.append(require_key(a, "path_offset_m", path=path, where=f"actuators.{k}"))
+    if not all(isinstance(v, (int, float)) and np.isfinite(v) for v in offsets):
+        raise UserInputError("expected finite numbers (m)", path=path, key="actuators.*.path_offset_m")
     exponents.setflags(write=False)
     coefficients.setflags(write=False)
     return MuscleGeometry(names=MUSCLE_NAMES, exponents=exponents, coefficients=coefficients,
                           coordinates_crossed=tuple(crossed), fit_range_rad=readonly_array(fit_range_rad),
                           max_length_error_m=readonly_array(err_l), max_moment_arm_error_m=readonly_array(err_r),
-                          paths=tuple(paths), weights=tuple(weights), skeleton=skeleton, source=path)
+                          paths=tuple(paths), weights=tuple(weights), path_offset_m=readonly_array(offsets),
+                          skeleton=skeleton, source=path)
 
 
 @numba.njit(cache=True, nogil=True)

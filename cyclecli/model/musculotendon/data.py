@@ -4,8 +4,8 @@ The shipped file ``cyclecli/model/data/muscles_neptune_hull_1998.json`` (generat
 :mod:`cyclecli.model.build_muscle_data`) holds, besides the geometry read by :mod:`cyclecli.model.musclegeometry`:
 
 * ``parameter_sets``: per-actuator Hill-model parameters, read as a :class:`MuscleSet`: NH98 Table 1
-  (:meth:`MuscleSet.neptune_hull_1998`, the default), the lumped Delp (1990) values (:meth:`MuscleSet.delp1990`)
-  or Table 1 forces on Delp lengths (:meth:`MuscleSet.nh98_forces_delp_lengths`);
+  (:meth:`MuscleSet.neptune_hull_1998`, the default and the shipped model's) or the lumped Delp (1990) values
+  (:meth:`MuscleSet.delp1990`, for comparison);
 * ``curves``: the constants of the normalised curves (v_max, force-velocity, damping, knots), read as
   :class:`~cyclecli.model.musculotendon.curves.HillCurves` by :func:`load_hill_curves`.
 
@@ -65,8 +65,7 @@ class ParameterSet(enum.Enum):
     """Musculotendon parameter table of the muscle data file (``[muscles] parameter_set`` of the model file)."""
 
     NEPTUNE_HULL_1998 = "neptune_hull_1998"  # NH98 Table 1 (the default)
-    DELP1990 = "delp1990"  # Delp et al. (1990) values lumped into the 15 actuators
-    NH98_FORCES_DELP_LENGTHS = "nh98_forces_delp_lengths"  # Table 1 forces and pennation, delp1990 lengths
+    DELP1990 = "delp1990"  # Delp et al. (1990) values lumped into the 15 actuators (comparison)
 
 
 def _read_json(path: Path) -> dict:
@@ -181,7 +180,8 @@ class MuscleSet:
         TA, ...); NH98 list three vasti VAS-1/2/3 without naming them: VAS-1 (slack 0.221 m) -> vastus
         lateralis, VAS-2 (0.157 m) -> vastus intermedius, VAS-3 (0.081 m) -> vastus medialis, the order of the
         Delp (1990) slack lengths of these paths (docs/muscle-model.md discusses the choice and the
-        alternative). Paths are Delp's (:class:`cyclecli.model.musclegeometry.MuscleGeometry`).
+        alternative). Each actuator rides the Delp path of the muscle its row repeats (its representative; VAS-1
+        and VAS-3 with a constant path offset; :class:`cyclecli.model.musclegeometry.MuscleGeometry`).
 
         Parameters
         ----------
@@ -207,7 +207,9 @@ class MuscleSet:
         tendon slack length and pennation force-weighted (weights ``F0_i / sum F0``). Components (gait2392
         names): gluteus maximus = glut_max1-3, adductor magnus = add_mag1-3, medial hamstrings = semimem +
         semiten, other plantarflexors = tib_post + flex_dig + flex_hal + per_brev + per_long, gastrocnemius =
-        med_gas + lat_gas. The numbers are listed in ``docs/muscle-geometry.md``.
+        med_gas + lat_gas. The numbers are listed in ``docs/muscle-geometry.md``. For comparison only: the
+        force-weighted lengths were made for force-weighted mean paths, and the actuators now ride their
+        representatives' paths (docs/muscle-model.md).
 
         Parameters
         ----------
@@ -219,30 +221,6 @@ class MuscleSet:
         Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I.
         """
         return cls.from_parameter_set(ParameterSet.DELP1990, geometry_scale=geometry_scale, path=path)
-
-    @classmethod
-    def nh98_forces_delp_lengths(cls, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
-        """NH98 Table 1 strengths on lengths that fit our paths: one rule for all 15 actuators.
-
-        Peak isometric force and pennation at optimal fibre length: Neptune & Hull (1998) Table 1 (as
-        :meth:`neptune_hull_1998`); optimal fibre length and tendon slack length: the lumped Delp (1990) values
-        (as :meth:`delp1990`). Musculotendon lengths must fit the paths they sit on, and ours are gait2392's
-        (Delp lineage), not NH98's SIMM paths, on which Table 1's lengths over-stretch or slacken several
-        actuators (docs/muscle-model.md section 1.1); the forces are the paper's strengths (total 24,757 N per
-        leg vs Delp's 19,031 N). The VAS-1/2/3 mapping is immaterial here (equal force and pennation).
-
-        Parameters
-        ----------
-        geometry_scale, path
-            As :meth:`neptune_hull_1998`.
-
-        References
-        ----------
-        Neptune RR, Hull ML (1998) J Biomech Eng 120:334-341, Table 1 (forces, pennation).
-        Delp SL et al. (1990) IEEE Trans Biomed Eng 37:757-767, Table I (lengths).
-        """
-        return cls.from_parameter_set(ParameterSet.NH98_FORCES_DELP_LENGTHS, geometry_scale=geometry_scale,
-                                      path=path)
 
     @classmethod
     def from_parameter_set(cls, parameter_set, /, *, geometry_scale: float = 1.0, path=None) -> "MuscleSet":
