@@ -34,8 +34,9 @@ from cyclecli.model.musculotendon.kernels import musculotendon_outputs
 from cyclecli.model.musculotendon.parameters import pack_muscle_parameters
 from cyclecli.model.paths import COORDINATES, MusclePath, path_length_and_moment_arms, path_point_from_opensim
 
-CYCLE_RANGE_DEG = {"hip_flexion": (50.0, 105.0), "knee_flexion": (35.0, 125.0), "ankle_dorsiflexion": (-10.0, 25.0)}
-"""Joint ranges of the cycle (deg): the example pattern and the J6/J7 optima on the sample data stay inside
+CYCLE_RANGE_DEG = {"hip_flexion": (45.0, 105.0), "knee_flexion": (30.0, 125.0), "ankle_dorsiflexion": (-10.0, 25.0)}
+"""Joint ranges of the cycle (deg): the example pattern (hip 53-104, knee 38-121, ankle -5-20) and the J6/J7
+optima on the sample data's bike fit (hip 49-98, knee 34-119, ankle -7-23) stay inside
 (docs/muscle-model.md, operating ranges)."""
 
 

@@ -113,13 +113,15 @@ def test_exact_paths_reproduce_opensim_with_the_oblique_ankle_and_sag3d_with_the
     Tolerances: 1e-8 m in length, 1e-7 m in moment arm (the CSV has 9 significant digits and its sag3d moment arms
     are h = 1e-6 finite differences)."""
     df, q_all = _reference_rows(reference_dir)
-    for _, path in _components(geometry):
+    for i, path in _components(geometry):
         sel = (df["muscle"] == path.name).to_numpy()
         rows = df[sel]
         q = q_all[sel]
         for axis, prefix in ((GAIT2392_ANKLE_AXIS, ""), ((0.0, 0.0, 1.0), "sag3d_")):
             length, r = path_length_and_moment_arms(path, geometry.skeleton, q, ankle_axis=axis)
-            np.testing.assert_allclose(length, rows[prefix + "mt_length_m"], atol=1e-8, err_msg=path.name)
+            # a moved origin (VAS-1, issue 21) changes the length by exactly the offset, not the moment arms
+            np.testing.assert_allclose(length - geometry.path_offset_m[i], rows[prefix + "mt_length_m"], atol=1e-8,
+                                       err_msg=path.name)
             np.testing.assert_allclose(r[:, 0], rows[prefix + "ma_hip_flexion_m"], atol=1e-7, err_msg=path.name)
             # OpenSim's knee moment arm is about knee_angle_r = -knee_flexion
             np.testing.assert_allclose(-r[:, 1], rows[prefix + "ma_knee_angle_m"], atol=1e-7, err_msg=path.name)

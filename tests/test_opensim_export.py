@@ -171,11 +171,13 @@ def test_opensim_export_reproduces_opensims_own_gait2392_numbers(osim, reference
     postures = ref[ref["sweep"] == "grid"][keys].drop_duplicates().sample(N_POSTURES, random_state=14)
     q = np.deg2rad(postures.to_numpy())
     L_os, R_os = _opensim_lengths(osim, f, q, [[n] for n in names], [[1.0]] * len(names), scale=scale)
+    # VAS-1's origin is moved proximally along its femur-fixed first segment (issue 21): +0.064 m, same moment arms
+    offset = {comps[0]: float(c) for comps, c in zip(component_names(geo), geo.path_offset_m, strict=True)}
     worst_l = worst_r = 0.0
     for k, row in enumerate(postures.itertuples(index=False)):
         for i, n in enumerate(names):
             rec = grid.loc[(*row, n)]
-            worst_l = max(worst_l, abs(L_os[k, i] - rec["mt_length_m"]))
+            worst_l = max(worst_l, abs(L_os[k, i] - offset.get(n, 0.0) - rec["mt_length_m"]))
             # cyclecli's knee moment arm is about knee_flexion = -knee_angle
             r_ref = np.array([rec["ma_hip_flexion_m"], -rec["ma_knee_angle_m"], rec["ma_ankle_angle_m"]])
             worst_r = max(worst_r, float(np.abs(R_os[k, i] - r_ref).max()))

@@ -455,11 +455,12 @@ def build(reference_path, /, *, previous=None) -> dict:
     for act in actuators:
         rep = act["representative"]
         comp_paths = [MusclePath(rep, tuple(path_point_from_opensim(p) for p in paths[rep]))]
+        if act["path_offset_m"]:
+            comp_paths = [comp_paths[0].with_origin_moved(act["path_offset_m"])]
         crossed = tuple(sorted(comp_paths[0].coordinates_crossed))
 
-        def length_fn(q, path=comp_paths[0], offset=act["path_offset_m"]):
-            ln, r = path_length_and_moment_arms(path, skeleton, q)
-            return ln + offset, r
+        def length_fn(q, path=comp_paths[0]):
+            return path_length_and_moment_arms(path, skeleton, q)
 
         tol_l, tol_r = TOLERANCE_OVERRIDES_M.get(act["name"], (LENGTH_TOLERANCE_M, MOMENT_ARM_TOLERANCE_M))
         rec = _reusable_polynomial(previous, act["name"], rep, act["path_offset_m"], (tol_l, tol_r))

@@ -72,12 +72,13 @@ class MuscleGeometry:
         Same for the moment arms.
     paths : tuple of tuple of MusclePath
         Exact gait2392 path of each actuator's representative muscle (one per actuator: the equivalent muscle's
-        line of action, NH98 Methods; ``actuators.*.representative`` of the data file).
+        line of action, NH98 Methods; ``actuators.*.representative`` of the data file), origin moved by
+        ``path_offset_m`` (:meth:`cyclecli.model.paths.MusclePath.with_origin_moved`).
     weights : tuple of ndarray
         Weights of the paths in ``paths`` (1: one representative each).
     path_offset_m : ndarray, shape (15,)
-        Constant length added to the representative's path (unscaled leg): the VAS-1 insertion at the tibial
-        tuberosity, the VAS-3 distal origin (``actuators.*.path_offset_m``); 0 elsewhere.
+        Length change of the representative's path by its origin moved along the first segment (unscaled leg;
+        ``actuators.*.path_offset_m``): VAS-1's proximal origin, +0.064 m; 0 elsewhere. ``paths`` carry it.
     skeleton : LegSkeleton
         Joint geometry the exact paths live in.
     source : pathlib.Path
@@ -146,7 +147,6 @@ class MuscleGeometry:
                 ln, r = path_length_and_moment_arms(path, self.skeleton, q, scale=scale, **path_options)
                 length[:, i] += wk * ln
                 arm[:, i] += wk * r
-            length[:, i] += scale * self.path_offset_m[i]
         return length, arm
 
 
@@ -244,14 +244,13 @@ def load_muscle_geometry(path=None) -> MuscleGeometry:
     for k, a in enumerate(acts):
         cname = require_key(a, "representative", path=path, where=f"actuators.{k}")
         pts = require_key(records, cname, path=path, where="paths")
-        try:
-            paths.append((MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts)),))
-        except (KeyError, ValueError) as exc:
-            raise UserInputError(f"malformed path point: {exc}", path=path, key=f"paths.{cname}") from None
-        weights.append(readonly_array([1.0]))
         offsets.append(require_key(a, "path_offset_m", path=path, where=f"actuators.{k}"))
-    if not all(isinstance(v, (int, float)) and np.isfinite(v) for v in offsets):
-        raise UserInputError("expected finite numbers (m)", path=path, key="actuators.*.path_offset_m")
+        try:
+            rep = MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts))
+            paths.append((rep.with_origin_moved(float(offsets[-1])) if offsets[-1] else rep,))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise UserInputError(f"malformed path or path offset: {exc}", path=path, key=f"actuators.{k}") from None
+        weights.append(readonly_array([1.0]))
     exponents.setflags(write=False)
     coefficients.setflags(write=False)
     return MuscleGeometry(names=MUSCLE_NAMES, exponents=exponents, coefficients=coefficients,

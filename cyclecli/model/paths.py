@@ -150,6 +150,23 @@ class MusclePath:
                 moved.add(COORDINATES.index(p.coordinate))
         return tuple(sorted(moved))
 
+    def with_origin_moved(self, length_change_m: float, /) -> "MusclePath":
+        """The same path with its origin moved along the first segment, lengthening it by ``length_change_m``.
+
+        The first two points must be fixed in the same body, so the first segment has a constant length and the
+        move changes the musculotendon length by exactly ``length_change_m`` at every posture and leaves the
+        moment arms unchanged (positive: the origin moves away from the second point, i.e. proximally).
+        """
+        p1, p2 = self.points[0], self.points[1]
+        if p1.kind is not PointKind.FIXED or p2.kind is not PointKind.FIXED or p1.body != p2.body:
+            raise ValueError(f"{self.name}: the first two points must be fixed in one body to move the origin")
+        a, b = np.asarray(p1.location_m, dtype=float), np.asarray(p2.location_m, dtype=float)
+        seg = float(np.linalg.norm(a - b))
+        if not seg + length_change_m > 0.0:
+            raise ValueError(f"{self.name}: cannot shorten a {seg:.4f} m first segment by {-length_change_m:.4f} m")
+        moved = dataclasses.replace(p1, location_m=tuple(float(x) for x in a + length_change_m * (a - b) / seg))
+        return MusclePath(self.name, (moved,) + tuple(self.points[1:]))
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LegSkeleton:
