@@ -71,9 +71,14 @@ class MuscleGeometry:
     max_moment_arm_error_m : ndarray, shape (15, 3)
         Same for the moment arms.
     paths : tuple of tuple of MusclePath
-        Exact gait2392 paths of each actuator's components.
+        Exact gait2392 path of each actuator's representative muscle (one per actuator: the equivalent muscle's
+        line of action, NH98 Methods; ``actuators.*.representative`` of the data file), origin moved by
+        ``path_offset_m`` (:meth:`cyclecli.model.paths.MusclePath.with_origin_moved`).
     weights : tuple of ndarray
-        Force weights of the components (sum to 1).
+        Weights of the paths in ``paths`` (1: one representative each).
+    path_offset_m : ndarray, shape (15,)
+        Length change of the representative's path by its origin moved along the first segment (unscaled leg;
+        ``actuators.*.path_offset_m``): VAS-1's proximal origin, +0.064 m; 0 elsewhere. ``paths`` carry it.
     skeleton : LegSkeleton
         Joint geometry the exact paths live in.
     source : pathlib.Path
@@ -89,6 +94,7 @@ class MuscleGeometry:
     max_moment_arm_error_m: np.ndarray
     paths: tuple
     weights: tuple
+    path_offset_m: np.ndarray
     skeleton: LegSkeleton
     source: Path
 
@@ -117,7 +123,7 @@ class MuscleGeometry:
         return length, arm
 
     def exact_lengths_and_moment_arms(self, q, /, *, scale=1.0, **path_options):
-        """Exact (path-evaluated) lengths and moment arms, force-weighted over each actuator's components.
+        """Exact (path-evaluated) lengths and moment arms of the actuators (representative path + offset).
 
         Parameters
         ----------
@@ -234,23 +240,24 @@ def load_muscle_geometry(path=None) -> MuscleGeometry:
     fit_range_rad = np.deg2rad([require_key(fit_range, n, path=path, where="fit_range_deg") for n in COORDINATES])
     skeleton = skeleton_from_record(require_key(rec, "skeleton", path=path, where=""))
     records = require_key(rec, "paths", path=path, where="")
-    paths, weights = [], []
-    for a in acts:
-        comps = []
-        for cname in a["components"]:
-            pts = require_key(records, cname, path=path, where="paths")
-            try:
-                comps.append(MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts)))
-            except (KeyError, ValueError) as exc:
-                raise UserInputError(f"malformed path point: {exc}", path=path, key=f"paths.{cname}") from None
-        paths.append(tuple(comps))
-        weights.append(readonly_array(a["weights"]))
+    paths, weights, offsets = [], [], []
+    for k, a in enumerate(acts):
+        cname = require_key(a, "representative", path=path, where=f"actuators.{k}")
+        pts = require_key(records, cname, path=path, where="paths")
+        offsets.append(require_key(a, "path_offset_m", path=path, where=f"actuators.{k}"))
+        try:
+            rep = MusclePath(cname, tuple(path_point_from_opensim(p) for p in pts))
+            paths.append((rep.with_origin_moved(float(offsets[-1])) if offsets[-1] else rep,))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise UserInputError(f"malformed path or path offset: {exc}", path=path, key=f"actuators.{k}") from None
+        weights.append(readonly_array([1.0]))
     exponents.setflags(write=False)
     coefficients.setflags(write=False)
     return MuscleGeometry(names=MUSCLE_NAMES, exponents=exponents, coefficients=coefficients,
                           coordinates_crossed=tuple(crossed), fit_range_rad=readonly_array(fit_range_rad),
                           max_length_error_m=readonly_array(err_l), max_moment_arm_error_m=readonly_array(err_r),
-                          paths=tuple(paths), weights=tuple(weights), skeleton=skeleton, source=path)
+                          paths=tuple(paths), weights=tuple(weights), path_offset_m=readonly_array(offsets),
+                          skeleton=skeleton, source=path)
 
 
 @numba.njit(cache=True, nogil=True)
