@@ -146,8 +146,9 @@ def test_two_optimisations_started_together_one_runs_and_the_other_is_refused(tm
     win, lose = codes.index(0), codes.index(2)
     winner, loser = order[win], order[lose]
     line = one_error_line(runs[lose][3])
-    assert line.startswith(f"error: {out}: is being written by another cyclecli run, pid {runs[win][0]} on "), line
-    assert f"`cyclecli optimize --targets {targets[0]} --criterion {winner} " in line and "since 20" in line
+    assert_refused(line, out, runs[win][0])
+    assert "held by another process" in line or (
+        f"`cyclecli optimize --targets {targets[0]} --criterion {winner} " in line and "since 20" in line)
     res = json.loads((out / "result.json").read_text())
     assert (res["criterion"], res["seed"], res["n_eval"], res["resumed"]) == (winner, SEEDS[winner], 40, False)
     assert res["configuration"]["seed"] == SEEDS[winner]
@@ -171,7 +172,7 @@ def test_started_together_on_a_cold_numba_cache_the_loser_is_refused_inside_the_
         assert loser.returncode == 2 and winner.poll() is None, loser.communicate()
         assert not (out / "checkpoint.json").exists() and not (out / "result.json").exists()  # inside the window
         line = one_error_line(loser.communicate()[1])
-        assert line.startswith(f"error: {out}: is being written by another cyclecli run, pid {winner.pid} "), line
+        assert_refused(line, out, winner.pid)
         assert json.loads(lock_path(out).read_text())["pid"] == winner.pid
         assert not (tmp_path / f"{order[procs.index(loser)]}.log").exists()
         winner.send_signal(signal.SIGKILL)
@@ -237,6 +238,17 @@ emg_timing = "{sample}/emg_timing.csv"
 """
 
 
+
+def assert_refused(line, out, pid, /, *, purpose=None):
+    """The loser's one line: the folder and the holder's pid (and purpose), or, when it read the lock file in the
+    instant between the holder's flock and its writing the details, "held by another process"."""
+    if "held by another process" in line:
+        assert line.startswith(f"error: {out}: is being written by another cyclecli run, held by another process"), line
+        return
+    assert line.startswith(f"error: {out}: is being written by another cyclecli run, pid {pid} "), line
+    assert purpose is None or f"({purpose})" in line, line
+
+
 def test_the_pipeline_twice_at_once(tmp_path):
     out = tmp_path / "out"
     pipe = tmp_path / "claim.toml"
@@ -247,8 +259,8 @@ def test_the_pipeline_twice_at_once(tmp_path):
     assert sorted(codes) == [0, 2], runs
     win, lose = codes.index(0), codes.index(2)
     line = one_error_line(runs[lose][3])
-    assert line.startswith(f"error: {out}: is being written by another cyclecli run, pid {runs[win][0]} "), line
-    assert "(pipeline output folder)" in line and not (tmp_path / f"{lose}.log").exists()
+    assert_refused(line, out, runs[win][0], purpose="pipeline output folder")
+    assert not (tmp_path / f"{lose}.log").exists()
     state = json.loads((out / "pipeline_state.json").read_text())
     assert set(state["stages"]) == {"process", "inverse_dynamics"}
     assert (out / "inverse_dynamics" / "targets.parquet").is_file()

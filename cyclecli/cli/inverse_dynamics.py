@@ -15,7 +15,7 @@ from cyclecli.conventions import QUANTITY_UNITS, TRACKED_QUANTITIES
 @click.option("--emg-timing", type=click.Path(dir_okay=False, path_type=str), default=None,
               help="EMG onset/offset CSV (group,onset_deg,onset_sd_deg,offset_deg,offset_sd_deg,status,source); "
                    "default: the package's Neptune et al. (1997) table.")
-@click.option("--sd-floor", multiple=True, metavar="QUANTITY=VALUE",
+@click.option("--sd-floor", multiple=True, default=(), metavar="QUANTITY=VALUE",
               help="Minimum target SD of a quantity in its table unit (N, deg, N m), e.g. pedal_angle=1.0; "
                    "repeatable. Defaults: 1 N, 0.5 deg, 0.5 N m.")
 def command(processed, out_dir, emg_timing, sd_floor):

@@ -19,7 +19,7 @@ from cyclecli.report.build import FigureFormat
                    "table2_paper.md/.csv (beside NH98), figures (PNG and PDF) and report.md.")
 @click.option("--muscle-criterion", default=None,
               help="Criterion of the muscle-level figures [default: J7 if present, else the last one].")
-@click.option("--format", "formats", multiple=True, type=click.Choice([f.value for f in FigureFormat]),
+@click.option("--format", "formats", multiple=True, default=(), type=click.Choice([f.value for f in FigureFormat]),
               help="Figure format(s) [default: png and pdf].")
 def command(result_dirs, targets, out, muscle_criterion, formats):
     """Table 2 and Figures 3-5 of Neptune & Hull (1998) from RESULT_DIR... (one per criterion)."""
