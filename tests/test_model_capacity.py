@@ -93,7 +93,12 @@ def test_capacity_moments_are_the_models_own_muscle_torques(compiled, kin, route
 
 
 def test_fiber_lengths_are_tendon_fibre_equilibria(compiled, kin):
-    from cyclecli.model.musculotendon.parameters import MP_THICKNESS
+    from cyclecli.model.musculotendon.parameters import (
+        C_INV_SIN_MAX,
+        C_MIN_LEN,
+        MP_OPTIMAL_FIBER_LENGTH,
+        MP_THICKNESS,
+    )
 
     leg = leg_cycle(compiled, kin)
     iso = muscle_forces(compiled, leg, 1.0, route=Route.ISOMETRIC)
@@ -101,7 +106,13 @@ def test_fiber_lengths_are_tendon_fibre_equilibria(compiled, kin):
     sh = muscle_forces(compiled, leg, 1.0, route=Route.SHORTENING)
     h = np.asarray(compiled.muscle_params)[:len(MUSCLE_NAMES), MP_THICKNESS]
     cos_alpha = np.sqrt(sh.fiber_length_m**2 - h**2) / sh.fiber_length_m
-    taut = sh.tendon_force_N > 1.0  # a slack tendon leaves the fibre free
+    # a slack tendon leaves the fibre free; a fibre on its stop (the shortest length of the model, Millard et al.
+    # 2013; the paper's rider's gastrocnemius rests there in the upstroke) does not shorten further
+    cp = np.asarray(compiled.curve_params)
+    lo = np.asarray(compiled.muscle_params)[:len(MUSCLE_NAMES), MP_OPTIMAL_FIBER_LENGTH]
+    on_stop = sh.fiber_length_m <= np.maximum(h * cp[C_INV_SIN_MAX], cp[C_MIN_LEN] * lo) * (1.0 + 1e-9)
+    taut = (sh.tendon_force_N > 1.0) & ~on_stop
+    assert taut.mean() > 0.8
     np.testing.assert_allclose(sh.fiber_velocity_m_s[taut], (leg.mt_velocity_m_s * cos_alpha)[taut], atol=1e-6)
     # the musculotendon velocity is the path's: -r . z'
     assert np.abs(leg.mt_velocity_m_s).max() > 0.05
