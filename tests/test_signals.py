@@ -87,8 +87,11 @@ def _no_stray_files(folder: Path):
 _SCRIPT_HEAD = """
 import sys, time
 from cyclecli import signals
-print("ready", flush=True)
 """
+# "ready" is printed inside the guard, once its handlers are installed: a signal sent on "ready" before that would
+# meet the inherited disposition (ignored for SIGINT in a background job, so the child slept its 600 s)
+_READY = 'print("ready", flush=True)'
+
 
 
 @pytest.mark.parametrize("name", SIGNALS)
@@ -96,12 +99,13 @@ def test_signal_in_python_code_unwinds_and_exits_with_128_plus_signum(spawn, nam
     signum, code = SIGNALS[name]
     script = _SCRIPT_HEAD + textwrap.dedent("""
         with signals.guard():
+            __READY__
             try:
                 time.sleep(600)
             except signals.Interrupted as exc:
                 print("unwound", exc.signum, flush=True)
                 signals.exit_after_interrupt(exc.exit_code)
-    """)
+    """).replace("__READY__", _READY)
     proc = spawn([sys.executable, "-c", script], env=_env())
     assert proc.wait_until(lambda: "ready" in proc.output), proc.output
     dt = _signal_and_wait(proc, signum)
@@ -144,6 +148,7 @@ def test_watchdog_exits_when_the_main_thread_cannot_react(spawn, tmp_path, stuck
         with signals.guard():
             signals.on_emergency("marker", lambda: open({str(marker)!r}, "w").close())
             signals.set_exit_message("checkpoint XYZ holds 3 finished temperatures")
+            {_READY}
     """) + textwrap.indent(textwrap.dedent(body), "    ")
     proc = spawn([sys.executable, "-c", script], env=_env())
     assert proc.wait_until(lambda: "ready" in proc.output), proc.output

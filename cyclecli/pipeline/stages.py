@@ -173,17 +173,20 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
     if "inverse_dynamics" in st:
         targets_dir = folder["inverse_dynamics"]
 
+    def stage_targets(name: str, cfg) -> tuple[Path, dict]:
+        """The targets folder of stage ``name`` (its ``targets`` key, else the inverse_dynamics stage's) and what
+        produces it.
+        """
+        if cfg.targets:
+            return existing(cfg.targets, f"{name}.targets"), {}
+        if targets_dir is not None:
+            return targets_dir, {targets_dir: "inverse_dynamics"}
+        raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
+                             key=f"{name}.targets")
+
     if "capacity" in st:
         cfg = st["capacity"]
-        if cfg.targets:
-            tdir = existing(cfg.targets, "capacity.targets")
-            produced = {}
-        elif targets_dir is not None:
-            tdir = targets_dir
-            produced = {tdir: "inverse_dynamics"}
-        else:
-            raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
-                                 key="capacity.targets")
+        tdir, produced = stage_targets("capacity", cfg)
         # the runner owns the stage's (partial) folder: an interrupted run's files are replaced
         config = stage_config("capacity", cfg.options, source=src, base_dir=pipeline.base_dir, force=True)
         stages.append(Stage(key="capacity", inputs=(tdir, *_option_inputs(pipeline, "capacity")),
@@ -195,15 +198,7 @@ def build_stages(pipeline: Pipeline, /) -> list[Stage]:
     opt_targets, opt_produced = None, {}
     if "optimize" in st:
         cfg = st["optimize"]
-        if cfg.targets:
-            tdir = existing(cfg.targets, "optimize.targets")
-            produced = {}
-        elif targets_dir is not None:
-            tdir = targets_dir
-            produced = {tdir: "inverse_dynamics"}
-        else:
-            raise UserInputError("no input: set 'targets' or add an [inverse_dynamics] stage", path=src,
-                                 key="optimize.targets")
+        tdir, produced = stage_targets("optimize", cfg)
         runs = optimize_runs(pipeline)
         opt_targets, opt_produced = tdir, dict(produced)
         base_options = {k: v for k, v in cfg.options.items() if k != "config"}
