@@ -57,5 +57,3 @@ _.ccw_moments_Nm
 # pycma attributes that cyclecli.optimize.cmaes sets for pycma to read: the augmented Lagrangian without loggers
 _.logger_mu_conditions
 _._al
-# pytest hook in tests/conftest.py (called by pytest): the longest test files first
-_.pytest_collection_modifyitems

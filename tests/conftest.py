@@ -119,15 +119,3 @@ def spawn():
     yield start
     for proc in started:
         proc.kill()
-
-
-# The longest test files (real processes, cold compiles, Dask clusters; measured with --durations, 2026-12-21)
-# run first, so that under `pytest -n 2` the many short tests fill the end instead of one worker finishing a long
-# file alone. Only the order changes; every worker sorts the same way (xdist requires the same collection).
-_LONGEST_FIRST = ("test_study_pipeline.py", "test_claim_cli.py", "test_signals.py", "test_install.py",
-                  "test_model_simulate.py", "test_quickstart.py", "test_cli_run.py", "test_optimize_robust.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
