@@ -35,7 +35,7 @@ from cyclecli.model import musculotendon as M
 from cyclecli.model import simulate as S
 from cyclecli.model.model import load_model
 from cyclecli.model.musculotendon.curves import CurveSet
-from cyclecli.model.musculotendon.data import MuscleSet, ParameterSet, load_hill_curves
+from cyclecli.model.musculotendon.data import ParameterSet, load_hill_curves
 
 logger = logging.getLogger(__name__)
 
@@ -45,8 +45,7 @@ EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "cyclecli", "model", "da
 def operating_ranges(model, pattern, /, *, revolutions=4, kinematics_from=None):
     """Rows of per-actuator ranges (dicts) and a note on how they were obtained."""
     t = model.tables
-    muscles = MuscleSet.from_parameter_set(t.muscles.parameter_set, geometry_scale=t.rider.geometry_scale,
-                                           path=model.muscle_file)
+    muscles = model.muscle_set()  # the one reader of [muscles] parameter_set
     curves = load_hill_curves(model.muscle_file, curve_set=t.muscles.muscle_curves)
     mp = M.pack_muscle_parameters(peak_isometric_force_N=muscles.peak_isometric_force_N,
                                   optimal_fiber_length_m=muscles.optimal_fiber_length_m,

@@ -20,6 +20,15 @@ def _closed(a, v):
     return np.append(a, a[0] + 360.0), np.append(v, v[:1], axis=0)
 
 
+def _target_band(ax, a0, mean, sd, /, *, mean_label):
+    """The subjects' mean +- 1 SD over the closed crank cycle (``a0`` in deg), in the report's target style."""
+    a, m = _closed(a0, mean)
+    _, s = _closed(a0, sd)
+    ax.fill_between(a, m - s, m + s, color=style.TARGET_COLOUR, alpha=style.TARGET_BAND_ALPHA, linewidth=0,
+                    label="subjects ± 1 SD")
+    ax.plot(a, m, color=style.TARGET_COLOUR, linewidth=1.0, label=mean_label)
+
+
 def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, pedal: dict, formats=("png", "pdf"), note: str = ""):
     """Capacity band, passive moment, targets and unweighting moment per joint vs crank angle.
 
@@ -68,11 +77,7 @@ def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, pedal: dict, form
                 _, v = _closed(a0, c[key])
                 ax.plot(a, v, color=style.OKABE_ITO[0], linestyle="--", linewidth=0.9,
                         label="capacity (isometric)" if key.startswith("flexor") else None)
-            _, m = _closed(a0, c["target_mean"])
-            _, s = _closed(a0, c["target_sd"])
-            ax.fill_between(a, m - s, m + s, color=style.TARGET_COLOUR, alpha=style.TARGET_BAND_ALPHA, linewidth=0,
-                            label="subjects ± 1 SD")
-            ax.plot(a, m, color=style.TARGET_COLOUR, linewidth=1.0, label="subjects' mean")
+            _target_band(ax, a0, c["target_mean"], c["target_sd"], mean_label="subjects' mean")
             _, p = _closed(a0, c["passive"])
             ax.plot(a, p, color=style.OKABE_ITO[2], linewidth=1.1, label="passive (all muscles off)")
             _, u = _closed(a0, c["unweighting"])
@@ -91,11 +96,7 @@ def capacity_figure(crank_angle_deg, curves: dict, stem, /, *, pedal: dict, form
             if k == 0:
                 ax.legend(loc="upper right", ncol=3, frameon=False, fontsize=6.0)
         ax = axes[-1]
-        _, m = _closed(a0, pedal["target_mean"])
-        _, s = _closed(a0, pedal["target_sd"])
-        ax.fill_between(a, m - s, m + s, color=style.TARGET_COLOUR, alpha=style.TARGET_BAND_ALPHA, linewidth=0,
-                        label="subjects ± 1 SD")
-        ax.plot(a, m, color=style.TARGET_COLOUR, linewidth=1.0, label="subjects' mean Fy")
+        _target_band(ax, a0, pedal["target_mean"], pedal["target_sd"], mean_label="subjects' mean Fy")
         _, v = _closed(a0, pedal["max_shortening"])
         ax.plot(a, v, color=style.OKABE_ITO[0], linewidth=1.3, label="largest Fy (cycle's velocity)")
         _, v = _closed(a0, pedal["max_isometric"])
